@@ -8,7 +8,7 @@ monotonic clock, given by a :class:`Clock` (the real one, or the simulator's tic
 from __future__ import annotations
 
 import enum
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Protocol, runtime_checkable
 
@@ -26,6 +26,9 @@ from groundstation.core.types import (
     VehicleStatus,
     VelocitySample,
 )
+
+MessageTap = Callable[[bool, float, bytes], None]
+"""``tap(outgoing, t_ground_s, raw_bytes)``: one whole MAVLink message as sent or received."""
 
 LinkSample = (
     AttitudeSample | ImuSample | VelocitySample | PositionSample | BatterySample | VehicleStatus
@@ -166,6 +169,12 @@ class VehicleLink(Protocol):
     def send_attitude_target(self, cmd: AttitudeCommand) -> None:
         """Attitude + thrust target (ArduPilot SET_ATTITUDE_TARGET with GUID_OPTIONS bit 3; PX4
         offboard attitude). Never blocks on the network."""
+        ...
+
+    def set_message_tap(self, tap: MessageTap | None) -> None:
+        """Register a callback receiving every raw MAVLink message in both directions (for the .tlog
+        flight log): ``tap(outgoing, t_ground_s, raw_bytes)``. Called from the I/O thread; must not
+        block. Drivers without raw access (MAVSDK) may call it for nothing."""
         ...
 
     def to_ground_time(self, t_vehicle_s: float) -> float:

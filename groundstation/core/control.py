@@ -133,14 +133,16 @@ def limit_thrust_vector(u_ned: ArrayLike, limits: ControlLimits) -> tuple[Arr, t
 def attitude_from_thrust_vector(u_ned: ArrayLike, yaw_rad: float) -> tuple[Arr, float]:
     """Split u into T = |u| and R_d with R_d e3 = u/T and heading ``yaw_rad`` (§IV).
 
-    Returns (q_ned_frd wxyz, T in newtons).
+    "Yaw held" in MAVLink's ZYX sense: the body x axis projected on the horizontal points along
+    ``yaw_rad``. Returns (q_ned_frd wxyz, T in newtons).
     """
     u = np.asarray(u_ned, dtype=float)
     T = float(np.linalg.norm(u))
     z_b = u / T
-    x_c = np.array([np.cos(yaw_rad), np.sin(yaw_rad), 0.0])
-    y_b = normalize(np.cross(z_b, x_c))
-    x_b = np.cross(y_b, z_b)
+    # body x in the vertical plane of the heading: its MAVLink (ZYX) yaw is exactly yaw_rad
+    h = np.array([-np.sin(yaw_rad), np.cos(yaw_rad), 0.0])
+    x_b = normalize(np.cross(h, z_b))
+    y_b = np.cross(z_b, x_b)
     return rot_to_quat(np.column_stack([x_b, y_b, z_b])), T
 
 

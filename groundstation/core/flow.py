@@ -131,10 +131,13 @@ class FlowFit:
     """number of inlier points"""
 
 
-def _robust_lsq(A: Arr, b: Arr, huber_k: float, reject_k: float, iterations: int) -> FlowFit:
-    """IRLS for per-point 3x3 blocks A_i (N,3,3) and b_i (N,3); Huber weights on |r_i|."""
+def _robust_lsq(A: Arr, b: Arr, huber_k: float, reject_k: float, iterations: int,
+                prior_w: Arr | None = None) -> FlowFit:
+    """IRLS for per-point 3x3 blocks A_i (N,3,3) and b_i (N,3); Huber weights on |r_i| times the
+    fixed per-point weights ``prior_w``."""
     n = len(A)
-    w = np.ones(n)
+    w0 = np.ones(n) if prior_w is None else prior_w
+    w = w0.copy()
     inl = np.ones(n, dtype=bool)
     x = np.zeros(3)
     sigma = 0.0
@@ -151,14 +154,21 @@ def _robust_lsq(A: Arr, b: Arr, huber_k: float, reject_k: float, iterations: int
             break
         inl = r <= reject_k * sigma
         scaled = r / (huber_k * sigma)
-        w = np.where(inl, np.minimum(1.0, 1.0 / np.maximum(scaled, 1e-12)), 0.0)
+        w = w0 * np.where(inl, np.minimum(1.0, 1.0 / np.maximum(scaled, 1e-12)), 0.0)
     r_vec = np.einsum("ijk,k->ij", A, x) - b
     r = np.linalg.norm(r_vec, axis=1)
     n_used = int(inl.sum())
     dof = max(2 * n_used - 3, 1)
     s2 = float((r[inl] ** 2).sum()) / dof
-    AtA_in = np.einsum("ikj,ikl->jl", A[inl], A[inl]) if n_used else np.eye(3)
-    cov = s2 * np.linalg.pinv(AtA_in)
+    if n_used:
+        # sandwich covariance of the weighted estimate under i.i.d. residuals of variance s2
+        Wi = w0[inl]
+        H = np.einsum("i,ikj,ikl->jl", Wi, A[inl], A[inl])
+        G = np.einsum("i,ikj,ikl->jl", Wi * Wi, A[inl], A[inl])
+        Hinv = np.linalg.pinv(H)
+        cov = s2 * Hinv @ G @ Hinv
+    else:
+        cov = np.full((3, 3), np.inf)
     rms = float(np.sqrt((r[inl] ** 2).mean())) if n_used else float("nan")
     return FlowFit(x=x, cov=cov, inliers=inl, residual_rms=rms,
                    sigma=float(np.sqrt(s2)), n_used=n_used)
@@ -171,18 +181,26 @@ def _projectors(P: Arr) -> Arr:
 def fit_translational_flow(
     p: ArrayLike, pdot_trans: ArrayLike, eta_frd: ArrayLike, *, robust: bool = True,
     huber_k: float = 1.5, reject_k: float = 4.0, iterations: int = 6,
+    weighting: Literal["eq10", "uniform"] = "eq10",
 ) -> FlowFit:
     """Least-squares V/d (body, 1/s) from ``pdot_trans_i = -<p_i, eta> pi_{p_i} V/d`` (eq. 7).
 
     ``pdot_trans`` is the de-rotated flow (:func:`derotate` or :func:`derotate_discrete`). The
     inertial translational flow is ``w = R_ned_frd @ fit.x`` (eq. 10's w = v/d). Works on any subset
     of the window (partial windows at large tilt are unbiased).
+
+    ``weighting="eq10"`` weights point i by 1/<p_i, eta>: the normal equations are then exactly the
+    eq. (8)/(10) form with discrete moments, so when ``eta`` is not the true normal the fit reads the
+    tilted flow ŵ = Λ⁻¹Λ̂ v/d of eq. (18)-(19) and the stability analysis (20)-(23) applies as is. The
+    weights vary by at most 1/cos(theta0) (6 % at 20°), so efficiency is unchanged in practice.
     """
     P = np.atleast_2d(np.asarray(p, dtype=float))
     b = np.atleast_2d(np.asarray(pdot_trans, dtype=float))
     eta = normalize(eta_frd)
-    A = -(P @ eta)[:, None, None] * _projectors(P)
-    return _robust_lsq(A, b, huber_k, reject_k, iterations if robust else 1)
+    cos_t = P @ eta
+    A = -cos_t[:, None, None] * _projectors(P)
+    prior = 1.0 / np.maximum(cos_t, 1e-3) if weighting == "eq10" else None
+    return _robust_lsq(A, b, huber_k, reject_k, iterations if robust else 1, prior)
 
 
 def fit_plane_normal(

@@ -192,3 +192,24 @@ def test_discrete_derotation_of_two_frames():
     assert err_discrete < 0.005
     assert err_fo > 5 * err_discrete
     assert np.isfinite(fo).all()
+
+
+def test_eq10_weighted_fit_reads_the_tilted_flow_of_eq_18():
+    """With the window axis off the true normal, the fit gives Λ⁻¹Λ̂ R̂tᵀ v/d (eq. 18-19), like the
+    eq. (10) average: the stability analysis of §V-A applies to the fitted flow as is."""
+    from groundstation.core.window import window_gain_matrix
+
+    alpha = np.radians(14)
+    eta_true = spherical_direction(alpha, 0.0)
+    eta_hat = np.array([0.0, 0.0, 1.0])  # R̂t = I3
+    p = cap_points(4096, TH0, eta_hat)
+    v = np.array([0.3, 0.0, -0.05])
+    d = 1.2
+    f = sphere_flow(p, np.zeros(3), v, eta_true, d)
+    fit = fit_translational_flow(p, f, eta_hat)
+    expected = window_gain_matrix(TH0, eta_true) @ v / d
+    assert np.allclose(fit.x, expected, rtol=2e-3, atol=1e-5)
+    eq10 = window_flow_eq10(p, f, np.zeros(3), eta_hat, np.eye(3), np.eye(3), TH0)
+    plain = fit_translational_flow(p, f, eta_hat, robust=False)
+    assert np.allclose(plain.x, eq10, atol=1e-12)  # identical normal equations
+    assert np.allclose(fit.x, eq10, rtol=1e-3, atol=1e-5)  # robust weights on the model mismatch: tiny shift
