@@ -30,11 +30,6 @@ from groundstation.core.types import (
 MessageTap = Callable[[bool, float, bytes], None]
 """``tap(outgoing, t_ground_s, raw_bytes)``: one whole MAVLink message as sent or received."""
 
-LinkSample = (
-    AttitudeSample | ImuSample | VelocitySample | PositionSample | BatterySample | VehicleStatus
-    | StatusText
-)
-
 
 @runtime_checkable
 class Clock(Protocol):
@@ -92,6 +87,74 @@ class VehicleIdentity:
     firmware: str = ""
 
 
+class LinkEventKind(enum.Enum):
+    """Things that happen to the link or the vehicle, reported in :meth:`VehicleLink.poll`."""
+
+    LINK_LOST = "link_lost"
+    """no message from the autopilot within the link timeout"""
+    LINK_RESTORED = "link_restored"
+    VEHICLE_REBOOT = "vehicle_reboot"
+    """vehicle time went backwards: the clock sync restarts, message rates are requested again"""
+    MODE_CHANGED = "mode_changed"
+    """``commanded`` False = a change we did not ask for (the pilot's switch, a failsafe)"""
+    ARMED = "armed"
+    DISARMED = "disarmed"
+    """``commanded`` False = the vehicle disarmed itself (DISARM_DELAY, landing, failsafe)"""
+    RATE_LOW = "rate_low"
+    """a requested stream arrives below (1 - tolerance) x its requested rate (``detail``: which)"""
+    IMU_FALLBACK = "imu_fallback"
+    """HIGHRES_IMU never came: SCALED_IMU or RAW_IMU requested instead (``detail``)"""
+
+
+@dataclass(frozen=True)
+class LinkEvent:
+    t_recv_s: float
+    kind: LinkEventKind
+    detail: str = ""
+    mode: FlightMode | None = None
+    """the mode now (MODE_CHANGED)"""
+    previous_mode: FlightMode | None = None
+    commanded: bool = False
+    """True when this follows our own command (set_mode, arm, disarm)"""
+
+
+LinkSample = (
+    AttitudeSample | ImuSample | VelocitySample | PositionSample | BatterySample | VehicleStatus
+    | StatusText | LinkEvent
+)
+
+
+@dataclass(frozen=True)
+class AttitudeControlSetup:
+    """What pre-flight must know about the attitude-target path (from the vehicle's parameters).
+
+    ArduPilot: GUID_OPTIONS bit 3 set (thrust is normalised thrust, not a climb rate); the angle
+    boost (ATC_ANGLE_BOOST: ArduPilot divides the thrust by cos(tilt) of its current attitude)
+    disabled, or compensated by the driver; GUID_TIMEOUT; FS_GCS_ENABLE. PX4: offboard attitude
+    thrust is always normalised thrust; MPC_THR_HOVER; COM_OF_LOSS_T; COM_OBL_RC_ACT.
+    """
+
+    thrust_is_thrust: bool
+    """targets' thrust is collective thrust (else ArduPilot reads it as a climb rate: do not fly)"""
+    hover_throttle_param: float
+    """MOT_THST_HOVER / MPC_THR_HOVER: the vehicle's hover throttle estimate (a starting value)"""
+    target_timeout_s: float
+    """GUID_TIMEOUT / COM_OF_LOSS_T: targets missing this long = the vehicle's own fallback"""
+    target_timeout_ok: bool
+    """within the configured range (LinkConfig.guid_timeout_lo_s .. hi_s)"""
+    angle_boost: bool = False
+    """the autopilot boosts thrust by 1/cos(tilt) (ATC_ANGLE_BOOST = 1)"""
+    angle_boost_compensated: bool = False
+    """the driver multiplies the thrust it sends by cos(tilt) to undo the boost"""
+    gcs_failsafe: int = 0
+    """FS_GCS_ENABLE (ArduPilot) / NAV_DLL_ACT (PX4); 0 = off"""
+    options_raw: int = 0
+    """GUID_OPTIONS as read back (ArduPilot)"""
+    parameters: Mapping[str, float] = field(default_factory=dict)
+    """every parameter read or written during the set-up, as confirmed by the vehicle"""
+    warnings: tuple[str, ...] = ()
+
+
 @dataclass(frozen=True)
 class CommandResult:
     accepted: bool
@@ -121,6 +184,11 @@ class LinkHealth:
     """bytes or frames the parser rejected"""
     reboots_detected: int = 0
     targets_sent: int = 0
+    counters: Mapping[str, int] = field(default_factory=dict)
+    """breakdown of the counts (e.g. "foreign_system", "nonfinite", "out_of_order", "bad_frames",
+    "unknown_messages", "statustext")"""
+    requested_hz: Mapping[str, float] = field(default_factory=dict)
+    """rates asked for (after the vehicle's rounding: ArduPilot stores whole milliseconds)"""
 
 
 class VehicleLink(Protocol):
@@ -135,6 +203,17 @@ class VehicleLink(Protocol):
         ...
 
     def close(self) -> None: ...
+
+    @property
+    def identity(self) -> VehicleIdentity | None:
+        """The autopilot found by :meth:`connect` (None before)."""
+        ...
+
+    def prepare_attitude_control(self, timeout_s: float = 10.0) -> AttitudeControlSetup:
+        """Pre-flight: read and set the parameters the attitude-target path depends on (ArduPilot:
+        GUID_OPTIONS bit 3, ATC_ANGLE_BOOST, MOT_THST_HOVER, GUID_TIMEOUT, FS_GCS_ENABLE) and load
+        the hover throttle parameter as the starting newton-to-throttle map."""
+        ...
 
     def poll(self) -> list[LinkSample]:
         """Every sample received since the last call, oldest first (non-blocking)."""

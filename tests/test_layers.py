@@ -1,6 +1,7 @@
 """The dependency rule (STYLE.md "Layers"): a lower layer never imports a higher one.
 
-core < config, ports < drivers < app < web < cli. The core also stays pure: no sockets, threads,
+core < config, ports < drivers < app < web < cli (the CLI's subcommands live in
+groundstation/app/cmd_*.py and count as the CLI layer). The core also stays pure: no sockets, threads,
 files, environment or clock reads.
 """
 
@@ -24,6 +25,8 @@ FORBIDDEN_IN_CORE = {"socket", "threading", "subprocess", "os", "time", "logging
 
 
 def _layer_of(module: str) -> int | None:
+    if module.startswith("groundstation.app.cmd_"):
+        return LAYERS["groundstation.cli"]  # the subcommands are the CLI layer
     best = None
     for prefix, level in LAYERS.items():
         if module == prefix or module.startswith(prefix + "."):

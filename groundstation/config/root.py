@@ -17,7 +17,7 @@ from groundstation.config.link import LinkConfig
 from groundstation.config.sections import CameraConfig, ControlConfig, VehicleConfig, WindowConfig
 from groundstation.config.sim import SimConfig
 from groundstation.config.spec import ConfigError, apply_overrides, from_dict, merge, param, validate
-from groundstation.config.vision import EstimatorConfig, VideoConfig
+from groundstation.config.vision import EstimatorConfig, FrontEndConfig, VideoConfig
 from groundstation.config.web import WebConfig
 
 #: configs/ at the top of the repository
@@ -33,6 +33,7 @@ class Config:
     camera: CameraConfig = param(CameraConfig())
     window: WindowConfig = param(WindowConfig())
     control: ControlConfig = param(ControlConfig())
+    frontend: FrontEndConfig = param(FrontEndConfig())
     estimator: EstimatorConfig = param(EstimatorConfig())
     video: VideoConfig = param(VideoConfig())
     link: LinkConfig = param(LinkConfig())

@@ -20,8 +20,9 @@ class VehicleConfig:
     mass_kg: float = param(0.85, lo=0.05, hi=50.0, unit="kg", doc="take-off mass (paper: about 0.85 kg)")
     hover_throttle: float = param(0.0, lo=0.0, hi=0.95,
                                   doc="starting hover throttle; 0 = read the vehicle's parameter")
-    thrust_max_n: float = param(18.0, lo=0.1, hi=2000.0, unit="N",
-                                doc="collective thrust at full throttle (for the newton/throttle map)")
+    thrust_lag_s: float = param(0.05, lo=0.0, hi=1.0, unit="s",
+                                doc="delay from a thrust target to the thrust (motor lag + link), "
+                                    "used by the in-flight hover-throttle estimate")
 
 
 @dataclass(frozen=True)
@@ -87,6 +88,9 @@ class ControlConfig:
                               doc="direction of travel, from north")
     k_vel_per_s: float = param(1.2, lo=0.0, hi=20.0, unit="1/s")
     k_vel_int_per_s2: float = param(0.3, lo=0.0, hi=20.0, unit="1/s^2")
+    velocity_filter_s: float = param(0.3, lo=0.0, hi=5.0, unit="s",
+                                     doc="low-pass of the measured velocity used by the velocity loops "
+                                         "(GPS-like noise would otherwise shake the attitude)")
     tilt_max_deg: float = param(25.0, lo=1.0, hi=60.0, unit="deg")
     thrust_min_ratio: float = param(0.1, lo=0.0, hi=0.9, doc="minimum thrust / hover thrust")
     thrust_max_ratio: float = param(1.8, lo=1.05, hi=4.0, doc="maximum thrust / hover thrust")

@@ -211,3 +211,11 @@ def hover_command(t_s: float, yaw_rad: float, hover_thrust_n: float,
     u, active = limit_thrust_vector(np.array([0.0, 0.0, hover_thrust_n]), limits)
     q, T = attitude_from_thrust_vector(u, yaw_rad)
     return AttitudeCommand(t_s=t_s, q_ned_frd=q, thrust_n=T, saturated=active)
+
+
+def velocity_hold_thrust_vector(v_ned: ArrayLike, v_target_ned: ArrayLike, k_vel_per_s: float,
+                                mass_kg: float, hover_thrust_n: float) -> Arr:
+    """Thrust vector that drives the velocity to a target (the failsafe level hold, climbs and the
+    thrust-ramp take-off): ``u = hover e3 + m k (v − v_target)`` (from m v̇ = −u + m g e3)."""
+    err = np.asarray(v_ned, dtype=float) - np.asarray(v_target_ned, dtype=float)
+    return hover_thrust_n * E3 + mass_kg * k_vel_per_s * err

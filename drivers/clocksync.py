@@ -1,0 +1,154 @@
+"""Vehicle clock → ground clock: TIMESYNC offset and round-trip time, jitter filtering, reboots.
+
+Convention: ``t_ground = t_vehicle + offset_s`` (seconds; vehicle time = time since its boot).
+
+Two sources, best first:
+
+1. TIMESYNC exchanges. We send ``(tc1 = 0, ts1 = our time, ns)``; the autopilot answers with
+   ``tc1 = its time (ns)`` and our ``ts1`` (ArduPilot and PX4 both do; shared/MAVLINK.md). With the
+   reply received at ``t_r``: ``rtt = t_r - ts1`` and, assuming symmetric delays, ``offset = (ts1 +
+   t_r)/2 - tc1``. Of the last ``window`` samples the lowest-RTT ones carry the least queueing
+   jitter; the offset is the median of the samples within 20 % (+0.2 ms) of the best RTT.
+2. Before the first reply: the lower envelope of ``t_recv - t_vehicle`` over recent telemetry
+   (the fastest message bounds the transport delay), so ``t_meas <= t_recv`` always.
+
+Every stamped message goes through :meth:`ClockSync.stamp`: its vehicle time must not go backwards
+per stream. A small step back is an out-of-order sample (dropped, counted); a step back of more
+than ``reboot_backjump_s`` is a vehicle reboot: all estimates restart and ``reboots`` counts it.
+Pure logic, no clock reads: the caller passes every time.
+"""
+
+from __future__ import annotations
+
+from collections import deque
+from dataclasses import dataclass
+
+
+@dataclass(frozen=True, slots=True)
+class TimesyncSample:
+    offset_s: float
+    rtt_s: float
+    t_recv_s: float
+
+
+class ClockSync:
+    def __init__(self, window: int = 16, reboot_backjump_s: float = 1.0,
+                 passive_window: int = 200, max_rtt_s: float = 1.0):
+        self._window = window
+        self._backjump = reboot_backjump_s
+        self._max_rtt = max_rtt_s
+        self._samples: deque[TimesyncSample] = deque(maxlen=window)
+        self._passive: deque[float] = deque(maxlen=passive_window)
+        self._passive_min: float | None = None
+        self._last_t: dict[str, float] = {}
+        self._pending: dict[int, float] = {}
+        self._offset: float | None = None
+        self._rtt: float | None = None
+        self.reboots = 0
+        self.out_of_order = 0
+        self.future_clamped = 0
+        self.stale_replies = 0
+
+    # --- TIMESYNC -----------------------------------------------------------------------------
+
+    def request(self, t_ground_s: float) -> int:
+        """``ts1`` (ns) for a TIMESYNC request sent now; remembered to match the reply."""
+        ts1 = int(round(t_ground_s * 1e9))
+        self._pending[ts1] = t_ground_s
+        if len(self._pending) > 64:
+            for k in sorted(self._pending)[:-32]:
+                del self._pending[k]
+        return ts1
+
+    def on_reply(self, tc1_ns: int, ts1_ns: int, t_recv_s: float) -> bool:
+        """A TIMESYNC answer; False when it matches no request of ours (or is unusable)."""
+        t_sent = self._pending.pop(int(ts1_ns), None)
+        if t_sent is None or tc1_ns <= 0:
+            self.stale_replies += 1
+            return False
+        rtt = t_recv_s - t_sent
+        if not 0.0 <= rtt <= self._max_rtt:
+            self.stale_replies += 1
+            return False
+        t_vehicle = tc1_ns * 1e-9
+        offset = 0.5 * (t_sent + t_recv_s) - t_vehicle
+        if self._offset is not None and abs(offset - self._offset) > self._backjump + rtt:
+            # the vehicle clock jumped: a reboot (time back) or a replaced vehicle
+            self._restart()
+            self.reboots += 1
+        self._samples.append(TimesyncSample(offset, rtt, t_recv_s))
+        self._update()
+        return True
+
+    def _update(self) -> None:
+        if not self._samples:
+            return
+        best = min(s.rtt_s for s in self._samples)
+        good = sorted(s.offset_s for s in self._samples if s.rtt_s <= best * 1.2 + 2e-4)
+        self._offset = good[len(good) // 2]
+        self._rtt = best
+
+    # --- stamped messages ---------------------------------------------------------------------
+
+    def stamp(self, stream: str, t_vehicle_s: float, t_recv_s: float) -> float | None:
+        """Ground time of a sample measured at vehicle time ``t_vehicle_s`` and received at
+        ``t_recv_s``; None when it must be dropped (out of order). May register a reboot."""
+        last = self._last_t.get(stream)
+        if last is not None and t_vehicle_s < last:
+            if last - t_vehicle_s > self._backjump:
+                self._restart()
+                self.reboots += 1
+            else:
+                self.out_of_order += 1
+                return None
+        self._last_t[stream] = t_vehicle_s
+        lag = t_recv_s - t_vehicle_s
+        self._passive.append(lag)
+        if self._passive_min is None or lag < self._passive_min:
+            self._passive_min = lag
+        elif len(self._passive) == self._passive.maxlen and self._passive[0] == self._passive_min:
+            self._passive_min = min(self._passive)
+        t_meas = t_vehicle_s + self.offset_s(t_recv_s - t_vehicle_s)
+        if t_meas > t_recv_s:
+            self.future_clamped += 1
+            t_meas = t_recv_s
+        return t_meas
+
+    def _restart(self) -> None:
+        self._samples.clear()
+        self._passive.clear()
+        self._passive_min = None
+        self._last_t.clear()
+        self._offset = None
+        self._rtt = None
+
+    # --- results ------------------------------------------------------------------------------
+
+    def offset_s(self, default: float = 0.0) -> float:
+        """Current best offset (TIMESYNC, else the passive envelope, else ``default``)."""
+        if self._offset is not None:
+            return self._offset
+        if self._passive_min is not None:
+            return self._passive_min
+        return default
+
+    @property
+    def synced(self) -> bool:
+        """True once a TIMESYNC reply gave an offset."""
+        return self._offset is not None
+
+    @property
+    def offset(self) -> float | None:
+        if self._offset is not None:
+            return self._offset
+        return self._passive_min
+
+    @property
+    def rtt_s(self) -> float | None:
+        return self._rtt
+
+    def to_ground(self, t_vehicle_s: float) -> float:
+        return t_vehicle_s + self.offset_s()
+
+    def to_vehicle(self, t_ground_s: float) -> float:
+        return t_ground_s - self.offset_s()

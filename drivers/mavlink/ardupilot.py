@@ -1,0 +1,531 @@
+"""ArduPilot Copter over pymavlink (groundstation.ports.VehicleLink), per shared/MAVLINK.md.
+
+    link = ArduPilotLink("udpin:0.0.0.0:14550", MonotonicClock(), cfg.link)          # real time
+    link = ArduPilotLink(pipe_end, runner.clock(), cfg.link, threaded=False)          # lockstep
+    ident = link.connect(); link.request_rates(cfg.link.rates_hz())
+    setup = link.prepare_attitude_control()
+    link.set_hover_throttle(setup.hover_throttle_param, m * g)
+
+Thrust: targets carry newtons; the driver sends ``throttle = hover_throttle * thrust_n /
+hover_thrust_n`` as GUID_OPTIONS-bit-3 normalised thrust. ArduPilot multiplies that thrust by
+``1 / cos(tilt)`` of its CURRENT attitude when ATC_ANGLE_BOOST = 1 (AC_AttitudeControl_Multi::
+get_throttle_boosted, applied by ModeGuided::angle_control_run through set_throttle_out(.., true,
+..)). :meth:`prepare_attitude_control` sets ATC_ANGLE_BOOST = 0 (LinkConfig.disable_angle_boost)
+so the thrust sent is the collective thrust; whenever the driver knows or must assume the boost is
+on (its default is 1, and any PARAM_VALUE seen updates it), it divides the boost out, multiplying
+by cos(tilt) of the latest measured attitude (or of the commanded one when that is stale).
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from collections.abc import Mapping
+from typing import Any
+
+import numpy as np
+
+from drivers.mavlink.codec import mav, msg_id, text_of
+from drivers.mavlink.modes import (
+    COPTER_MODES,
+    MAV_AUTOPILOT_ARDUPILOTMEGA,
+    MAV_AUTOPILOT_PX4,
+    MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
+    MAV_MODE_FLAG_SAFETY_ARMED,
+    copter_mode,
+    px4_mode,
+)
+from drivers.mavlink.session import IMU_NAMES, MavlinkSession
+from drivers.transport import ByteTransport, open_transport
+from groundstation.config.link import LinkConfig
+from groundstation.core.frames import quat_to_rot
+from groundstation.core.types import AttitudeCommand, FlightMode, VehicleStatus
+from groundstation.ports import (
+    AttitudeControlSetup,
+    AutopilotKind,
+    Clock,
+    CommandRejected,
+    CommandResult,
+    LinkEvent,
+    LinkEventKind,
+    LinkHealth,
+    LinkLost,
+    LinkSample,
+    MessageTap,
+    VehicleIdentity,
+)
+
+log = logging.getLogger(__name__)
+
+GUID_OPTIONS_THRUST = 8
+FORCE_DISARM = 21196.0
+RESULT_NAMES = {0: "ACCEPTED", 1: "TEMPORARILY_REJECTED", 2: "DENIED", 3: "UNSUPPORTED",
+                4: "FAILED", 5: "IN_PROGRESS", 6: "CANCELLED"}
+
+
+def _version_text(v: int) -> str:
+    kinds = {0: "-dev", 64: "-alpha", 128: "-beta", 192: "-rc", 255: ""}
+    return f"{(v >> 24) & 0xFF}.{(v >> 16) & 0xFF}.{(v >> 8) & 0xFF}{kinds.get(v & 0xFF, '')}"
+
+
+class ArduPilotLink:
+    """See the module docstring. ``source`` is a connection string or a ready transport."""
+
+    kind = AutopilotKind.ARDUPILOT
+
+    def __init__(self, source: str | ByteTransport, clock: Clock, cfg: LinkConfig | None = None, *,
+                 threaded: bool = True):
+        self.cfg = cfg or LinkConfig()
+        self.clock = clock
+        self._source = source
+        self._s: MavlinkSession | None = None
+        self._identity: VehicleIdentity | None = None
+        self._status: VehicleStatus | None = None
+        self._threaded = threaded
+        self._acks: dict[int, tuple[int, float]] = {}
+        self._params: dict[str, tuple[float, int, int]] = {}
+        """name → (value, MAV_PARAM_TYPE, arrival number); the number orders replies after
+        requests"""
+        self._param_seq = 0
+        self._intervals: dict[int, int] = {}
+        self._requested: dict[str, float] = {}
+        self._imu_name = "HIGHRES_IMU"
+        self._imu_requested_s: float | None = None
+        self._low_rates: set[str] = set()
+        self._next_rate_check_s = 0.0
+        self._pending_mode: tuple[FlightMode, float] | None = None
+        self._pending_arm: tuple[bool, float] | None = None
+        self._hover: tuple[float, float] | None = None
+        self._angle_boost: bool = True  # ArduPilot's default until a PARAM_VALUE says otherwise
+        self._targets_sent = 0
+        self._firmware = ""
+        self._tap: MessageTap | None = None
+
+    # --- connection ---------------------------------------------------------------------------
+
+    @property
+    def session(self) -> MavlinkSession:
+        if self._s is None:
+            raise LinkLost("not connected: call connect() first")
+        return self._s
+
+    def connect(self, timeout_s: float | None = None) -> VehicleIdentity:
+        timeout = self.cfg.connect_timeout_s if timeout_s is None else timeout_s
+        if self._s is None:
+            src = self._source
+            try:
+                transport = open_transport(src, self.cfg.baud) if isinstance(src, str) else src
+            except OSError as exc:  # refused, no such device, address in use
+                raise LinkLost(f"cannot open {src}: {exc}") from exc
+            s = MavlinkSession(transport, self.clock, self.cfg, threaded=self._threaded)
+            s.handlers.update(HEARTBEAT=self._on_heartbeat, COMMAND_ACK=self._on_ack,
+                              PARAM_VALUE=self._on_param, AUTOPILOT_VERSION=self._on_version,
+                              MESSAGE_INTERVAL=self._on_interval)
+            s.on_reboot = self._on_reboot
+            s.set_tap(self._tap)
+            self._s = s
+            s.start()
+        s = self._s
+        s.send_heartbeat()
+        if not s.wait_until(lambda: s.first_heartbeat is not None, timeout):
+            url = s.transport.url
+            if isinstance(self._source, str):  # ours to close; connect() may be called again
+                self.close()
+                self._s = None
+            raise LinkLost(f"no autopilot HEARTBEAT within {timeout:.1f} s on {url}")
+        hb = s.first_heartbeat
+        s.begin_sync()
+        s.command_long(mav.MAV_CMD_REQUEST_MESSAGE, [mav.MAVLINK_MSG_ID_AUTOPILOT_VERSION])
+        self._request_param("ATC_ANGLE_BOOST")
+        s.wait_until(lambda: bool(self._firmware), min(1.0, timeout))
+        autopilot = {MAV_AUTOPILOT_ARDUPILOTMEGA: AutopilotKind.ARDUPILOT,
+                     MAV_AUTOPILOT_PX4: AutopilotKind.PX4}.get(hb.autopilot, AutopilotKind.OTHER)
+        self._identity = VehicleIdentity(s.target_system or 0, s.target_component, autopilot,
+                                         int(hb.type), self._firmware)
+        log.info("connected: %s", self._identity)
+        return self._identity
+
+    def close(self) -> None:
+        if self._s is not None:
+            self._s.stop()
+            self._s.transport.close()
+
+    @property
+    def identity(self) -> VehicleIdentity | None:
+        return self._identity
+
+    def set_message_tap(self, tap: MessageTap | None) -> None:
+        self._tap = tap
+        if self._s is not None:
+            self._s.set_tap(tap)
+
+    # --- telemetry ----------------------------------------------------------------------------
+
+    def poll(self) -> list[LinkSample]:
+        s = self.session
+        out = s.drain()
+        now = self.clock.now()
+        with s.lock:
+            self._check_streams(now)
+        return out + s.drain()
+
+    def request_rates(self, rates_hz: Mapping[str, float]) -> dict[str, bool]:
+        s = self.session
+        out: dict[str, bool] = {}
+        for name, hz in rates_hz.items():
+            try:
+                mid = msg_id(name)
+            except (KeyError, AttributeError):
+                out[name] = False
+                continue
+            ok = self._set_interval(mid, hz)
+            out[name] = ok
+            if ok:
+                self._requested[name] = self._effective_hz(hz)
+                if name in IMU_NAMES:
+                    self._imu_name = name
+                    self._imu_requested_s = self.clock.now()
+        with s.lock:
+            self._low_rates.clear()
+            self._next_rate_check_s = self.clock.now() + self.cfg.rate_window_s + 0.5
+        return out
+
+    @staticmethod
+    def _effective_hz(hz: float) -> float:
+        """The rate ArduPilot will produce: it stores the interval in whole milliseconds."""
+        if hz <= 0:
+            return 0.0
+        ms = max(1, int(1e6 / hz) // 1000)
+        return 1000.0 / ms
+
+    def _set_interval(self, mid: int, hz: float) -> bool:
+        interval_us = -1 if hz <= 0 else int(1e6 / hz)
+        res = self._command(mav.MAV_CMD_SET_MESSAGE_INTERVAL, [mid, interval_us, 0],
+                            self.cfg.command_timeout_s * (self.cfg.command_retries + 1))
+        return res == mav.MAV_RESULT_ACCEPTED
+
+    def _check_streams(self, now: float) -> None:
+        """IMU fallback (HIGHRES_IMU → SCALED_IMU → RAW_IMU) and low-rate events."""
+        s = self.session
+        t_req = self._imu_requested_s
+        if t_req is not None and now - t_req > self.cfg.imu_fallback_s:
+            heard = any(s.meter.counts.get(n, 0) for n in IMU_NAMES)
+            if not heard and self._imu_name != "RAW_IMU" and s.connected:
+                hz = self._requested.pop(self._imu_name, self.cfg.imu_rate_hz)
+                nxt = IMU_NAMES[IMU_NAMES.index(self._imu_name) + 1]
+                self._imu_name = nxt
+                self._imu_requested_s = now
+                s.command_long(mav.MAV_CMD_SET_MESSAGE_INTERVAL, [msg_id(nxt), int(1e6 / hz), 0])
+                self._requested[nxt] = self._effective_hz(hz)
+                s.samples.append(LinkEvent(now, LinkEventKind.IMU_FALLBACK,
+                                           f"no IMU message: requested {nxt}"))
+            elif heard:
+                self._imu_requested_s = None
+        if now >= self._next_rate_check_s and self._requested and s.connected:
+            self._next_rate_check_s = now + 1.0
+            rates = s.meter.rates(now)
+            for name, want in self._requested.items():
+                got = rates.get(name, 0.0)
+                low = want > 0 and got < (1.0 - self.cfg.rate_tolerance) * want
+                if low and name not in self._low_rates:
+                    self._low_rates.add(name)
+                    s.samples.append(LinkEvent(now, LinkEventKind.RATE_LOW,
+                                               f"{name} at {got:.1f} Hz, requested {want:.1f} Hz"))
+                elif not low:
+                    self._low_rates.discard(name)
+
+    def _on_reboot(self, t: float) -> None:
+        """Rates live in the autopilot's RAM: ask again (fire and forget, from the reader)."""
+        s = self.session
+        for name, hz in self._requested.items():
+            s.command_long(mav.MAV_CMD_SET_MESSAGE_INTERVAL, [msg_id(name), int(1e6 / hz), 0])
+
+    # --- message handlers (reader context, session lock held) ---------------------------------
+
+    def _on_heartbeat(self, m: Any, t: float) -> None:
+        s = self.session
+        if m.autopilot == MAV_AUTOPILOT_PX4:
+            mode = px4_mode(m.custom_mode)
+        else:
+            mode = copter_mode(m.custom_mode)
+        armed = bool(m.base_mode & MAV_MODE_FLAG_SAFETY_ARMED)
+        st = VehicleStatus(t, mode, armed, int(m.custom_mode), int(m.system_status))
+        prev = self._status
+        self._status = st
+        s.samples.append(st)
+        if prev is None:
+            return
+        if prev.custom_mode != st.custom_mode:
+            pm = self._pending_mode
+            commanded = pm is not None and pm[0] is mode and t <= pm[1]
+            if commanded:
+                self._pending_mode = None
+            s.samples.append(LinkEvent(t, LinkEventKind.MODE_CHANGED,
+                                       f"{prev.mode.value} -> {mode.value}", mode, prev.mode,
+                                       commanded))
+        if prev.armed != st.armed:
+            pa = self._pending_arm
+            commanded = pa is not None and pa[0] == armed and t <= pa[1]
+            if commanded:
+                self._pending_arm = None
+            s.samples.append(LinkEvent(t, LinkEventKind.ARMED if armed else LinkEventKind.DISARMED,
+                                       "", mode, None, commanded))
+
+    def _on_ack(self, m: Any, t: float) -> None:
+        if m.target_system not in (0, self.cfg.system_id):
+            return
+        self._acks[int(m.command)] = (int(m.result), t)
+
+    def _on_param(self, m: Any, t: float) -> None:
+        name = text_of(m.param_id)
+        value = float(m.param_value)
+        if not math.isfinite(value):
+            self.session.counters["nonfinite"] += 1
+            return
+        self._param_seq += 1
+        self._params[name] = (value, int(m.param_type), self._param_seq)
+        if name == "ATC_ANGLE_BOOST":
+            self._angle_boost = value != 0.0
+
+    def _on_version(self, m: Any, t: float) -> None:
+        self._firmware = _version_text(int(m.flight_sw_version))
+
+    def _on_interval(self, m: Any, t: float) -> None:
+        self._intervals[int(m.message_id)] = int(m.interval_us)
+
+    # --- commands -----------------------------------------------------------------------------
+
+    def _alive(self) -> None:
+        s = self.session
+        if not s.connected and s.first_heartbeat is not None:
+            raise LinkLost("the autopilot is not answering (link lost)")
+
+    def _command(self, cmd: int, params: list[float], timeout_s: float) -> int | None:
+        """COMMAND_LONG with resends; the final MAV_RESULT, or None without an ACK."""
+        s = self.session
+        self._alive()
+        deadline = self.clock.now() + timeout_s
+        for attempt in range(self.cfg.command_retries + 1):
+            t_sent = self.clock.now()
+            with s.lock:
+                self._acks.pop(cmd, None)
+            s.command_long(cmd, params, attempt)
+            wait = min(self.cfg.command_timeout_s, deadline - t_sent)
+            got = s.wait_until(lambda: cmd in self._acks and self._acks[cmd][0] != 5, wait)
+            if got:
+                return self._acks[cmd][0]
+            if self.clock.now() >= deadline:
+                break
+        self._alive()
+        return None
+
+    def _reasons_since(self, t0: float) -> tuple[str, ...]:
+        s = self.session
+        if self.cfg.statustext_grace_s > 0:
+            s.wait_until(lambda: False, self.cfg.statustext_grace_s)
+        return tuple(st.text for st in s.texts_since(t0) if st.severity <= mav.MAV_SEVERITY_WARNING)
+
+    def _result(self, res: int | None, t0: float, what: str) -> CommandResult:
+        if res == mav.MAV_RESULT_ACCEPTED:
+            return CommandResult(True, res)
+        if res is None:
+            return CommandResult(False, None, (f"{what}: no COMMAND_ACK",))
+        reasons = self._reasons_since(t0) or (f"{what}: {RESULT_NAMES.get(res, res)}",)
+        return CommandResult(False, res, reasons)
+
+    def arm(self, timeout_s: float = 5.0) -> CommandResult:
+        return self._arm_disarm(True, False, timeout_s)
+
+    def disarm(self, force: bool = False, timeout_s: float = 5.0) -> CommandResult:
+        return self._arm_disarm(False, force, timeout_s)
+
+    def _arm_disarm(self, arm: bool, force: bool, timeout_s: float) -> CommandResult:
+        s = self.session
+        t0 = self.clock.now()
+        with s.lock:
+            self._pending_arm = (arm, t0 + timeout_s + 2.0)
+        res = self._command(mav.MAV_CMD_COMPONENT_ARM_DISARM,
+                            [1.0 if arm else 0.0, FORCE_DISARM if force else 0.0], timeout_s)
+        result = self._result(res, t0, "arm" if arm else "disarm")
+        if result.accepted:
+            s.command_long(mav.MAV_CMD_REQUEST_MESSAGE, [mav.MAVLINK_MSG_ID_HEARTBEAT])
+            s.wait_until(lambda: self._status is not None and self._status.armed == arm,
+                         max(0.0, t0 + timeout_s - self.clock.now()))
+        return result
+
+    def set_mode(self, mode: FlightMode, timeout_s: float = 5.0) -> CommandResult:
+        number = COPTER_MODES.get(mode)
+        if number is None:
+            return CommandResult(False, None, (f"{mode.value} is not an ArduPilot Copter mode",))
+        s = self.session
+        t0 = self.clock.now()
+        if self._status is not None and self._status.custom_mode == number:
+            return CommandResult(True, mav.MAV_RESULT_ACCEPTED)
+        with s.lock:
+            self._pending_mode = (mode, t0 + max(timeout_s, self.cfg.mode_confirm_timeout_s) + 1.0)
+        res = self._command(mav.MAV_CMD_DO_SET_MODE, [MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, number],
+                            timeout_s)
+        result = self._result(res, t0, f"mode {mode.value}")
+        if not result.accepted:
+            return result
+        s.command_long(mav.MAV_CMD_REQUEST_MESSAGE, [mav.MAVLINK_MSG_ID_HEARTBEAT])
+        ok = s.wait_until(lambda: self._status is not None and self._status.custom_mode == number,
+                          self.cfg.mode_confirm_timeout_s)
+        if not ok:
+            return CommandResult(False, res, (f"mode {mode.value} accepted but not shown by the "
+                                              "HEARTBEAT",))
+        return result
+
+    def takeoff(self, height_m: float, timeout_s: float = 5.0) -> CommandResult:
+        t0 = self.clock.now()
+        res = self._command(mav.MAV_CMD_NAV_TAKEOFF, [0, 0, 0, 0, 0, 0, float(height_m)], timeout_s)
+        return self._result(res, t0, "take-off")
+
+    # --- parameters ---------------------------------------------------------------------------
+
+    def _request_param(self, name: str) -> None:
+        s = self.session
+        s.encode_send("param_request_read", s.target_system or 0, s.target_component,
+                      name.encode(), -1)
+
+    def get_param(self, name: str, timeout_s: float = 3.0) -> float:
+        s = self.session
+        self._alive()
+        deadline = self.clock.now() + timeout_s
+        while True:
+            t_req = self.clock.now()
+            with s.lock:
+                seq = self._param_seq
+            self._request_param(name)
+            wait = min(self.cfg.param_timeout_s, deadline - t_req)
+            if s.wait_until(lambda seq=seq: name in self._params and self._params[name][2] > seq,
+                            wait):
+                return self._params[name][0]
+            if self.clock.now() >= deadline:
+                self._alive()
+                raise CommandRejected(f"no PARAM_VALUE for {name} within {timeout_s:.1f} s "
+                                      "(unknown parameter?)")
+
+    def set_param(self, name: str, value: float, timeout_s: float = 3.0) -> float:
+        s = self.session
+        if not math.isfinite(value):
+            raise CommandRejected(f"{name}: refusing to send a non-finite value {value!r}")
+        if name not in self._params:
+            self.get_param(name, timeout_s)
+        ptype = self._params[name][1]
+        deadline = self.clock.now() + timeout_s
+        while True:
+            t_req = self.clock.now()
+            with s.lock:
+                seq = self._param_seq
+            s.encode_send("param_set", s.target_system or 0, s.target_component, name.encode(),
+                          float(value), ptype)
+            wait = min(self.cfg.param_timeout_s, deadline - t_req)
+            if s.wait_until(lambda seq=seq: self._params[name][2] > seq, wait):
+                return self._params[name][0]
+            if self.clock.now() >= deadline:
+                self._alive()
+                raise CommandRejected(f"{name} = {value}: not confirmed within {timeout_s:.1f} s")
+
+    def prepare_attitude_control(self, timeout_s: float = 10.0) -> AttitudeControlSetup:
+        cfg = self.cfg
+        confirmed: dict[str, float] = {}
+        warnings: list[str] = []
+
+        def read(name: str) -> float:
+            confirmed[name] = self.get_param(name, timeout_s)
+            return confirmed[name]
+
+        opts = int(read("GUID_OPTIONS"))
+        if cfg.thrust_as_thrust and not opts & GUID_OPTIONS_THRUST:
+            opts = int(self.set_param("GUID_OPTIONS", float(opts | GUID_OPTIONS_THRUST), timeout_s))
+            confirmed["GUID_OPTIONS"] = float(opts)
+        thrust = bool(opts & GUID_OPTIONS_THRUST)
+        if not thrust:
+            warnings.append("GUID_OPTIONS bit 3 clear: the thrust of a target is a climb rate")
+        boost = read("ATC_ANGLE_BOOST") != 0.0
+        if boost and cfg.disable_angle_boost:
+            boost = self.set_param("ATC_ANGLE_BOOST", 0.0, timeout_s) != 0.0
+            confirmed["ATC_ANGLE_BOOST"] = 1.0 if boost else 0.0
+        if boost:
+            warnings.append("ATC_ANGLE_BOOST = 1: the driver divides the 1/cos(tilt) boost out")
+        with self.session.lock:
+            self._angle_boost = boost
+        hover = read("MOT_THST_HOVER")
+        timeout = read("GUID_TIMEOUT")
+        ok = cfg.guid_timeout_lo_s <= timeout <= cfg.guid_timeout_hi_s
+        if not ok:
+            warnings.append(f"GUID_TIMEOUT = {timeout:g} s outside [{cfg.guid_timeout_lo_s:g}, "
+                            f"{cfg.guid_timeout_hi_s:g}] s")
+        fs = int(read("FS_GCS_ENABLE"))
+        if fs == 0:
+            warnings.append("FS_GCS_ENABLE = 0: no GCS failsafe on the vehicle")
+        for extra in ("ANGLE_MAX", "DISARM_DELAY"):
+            try:
+                read(extra)
+            except CommandRejected:
+                pass
+        return AttitudeControlSetup(thrust, hover, timeout, ok, boost, boost, fs, opts, confirmed,
+                                    tuple(warnings))
+
+    # --- targets ------------------------------------------------------------------------------
+
+    def set_hover_throttle(self, hover_throttle: float, hover_thrust_n: float) -> None:
+        if not (0.0 < hover_throttle < 1.0 and hover_thrust_n > 0.0):
+            raise ValueError(f"bad hover map: throttle {hover_throttle}, thrust {hover_thrust_n} N")
+        self._hover = (float(hover_throttle), float(hover_thrust_n))
+
+    def throttle_for(self, cmd: AttitudeCommand) -> float:
+        """The normalised thrust sent for ``cmd`` (newtons through the hover map, boost undone)."""
+        if self._hover is None:
+            raise CommandRejected("no newton-to-throttle map: call set_hover_throttle() first")
+        h, tn = self._hover
+        thr = h * cmd.thrust_n / tn
+        if self._angle_boost:
+            att = self.session.latest_attitude
+            fresh = att is not None and self.clock.now() - att.t_recv_s <= self.cfg.attitude_fresh_s
+            q = att.q_ned_frd if fresh and att is not None else cmd.q_ned_frd
+            c = float(quat_to_rot(q)[2, 2])
+            inverted = min(max(10.0 * c, 0.0), 1.0)
+            thr = thr * min(max(c, 0.1), 1.0) / inverted if inverted > 0 else 0.0
+        return min(max(thr, 0.0), 1.0)
+
+    def send_attitude_target(self, cmd: AttitudeCommand) -> None:
+        s = self.session
+        thr = self.throttle_for(cmd)
+        q = np.asarray(cmd.q_ned_frd, dtype=float)
+        q = q / np.linalg.norm(q)
+        t_boot_ms = int(max(0.0, s.sync.to_vehicle(self.clock.now())) * 1000.0) & 0xFFFFFFFF
+        s.send(s.codec.encode("set_attitude_target", t_boot_ms, s.target_system or 0,
+                              s.target_component, 0b00000111,
+                              [float(q[0]), float(q[1]), float(q[2]), float(q[3])],
+                              0.0, 0.0, 0.0, thr))
+        self._targets_sent += 1
+
+    # --- time, status, health -----------------------------------------------------------------
+
+    def to_ground_time(self, t_vehicle_s: float) -> float:
+        return self.session.sync.to_ground(t_vehicle_s)
+
+    @property
+    def status(self) -> VehicleStatus | None:
+        return self._status
+
+    def health(self) -> LinkHealth:
+        now = self.clock.now()
+        if self._s is None:
+            return LinkHealth(t_s=now, connected=False, heartbeat_age_s=math.inf)
+        s = self._s
+        with s.lock:
+            c = dict(s.counters, bad_frames=s.codec.bad_frames, unknown_messages=s.codec.unknown,
+                     future_clamped=s.sync.future_clamped, timesync_stale=s.sync.stale_replies)
+            invalid = (c["foreign_system"] + c["nonfinite"] + c["out_of_order"]
+                       + c["handler_errors"])
+            hb_age = math.inf if s.last_hb_s is None else now - s.last_hb_s
+            return LinkHealth(
+                t_s=now, connected=s.connected, heartbeat_age_s=hb_age,
+                rates_hz=s.meter.rates(now), rtt_s=s.sync.rtt_s,
+                clock_offset_s=s.sync.offset if s.sync.synced else None,
+                messages_received=s.messages_received, invalid_messages=invalid,
+                bad_bytes=s.codec.bad_bytes, reboots_detected=s.sync.reboots,
+                targets_sent=self._targets_sent, counters=c, requested_hz=dict(self._requested))

@@ -1,0 +1,329 @@
+"""The plumbing of a MAVLink ground-station link: transport, codec, the one reader, our HEARTBEAT,
+TIMESYNC, liveness, rate metering, time stamping and the sample queue.
+
+Two ways to run, same code:
+
+- ``threaded=True`` (real time): :meth:`start` launches exactly one reader thread. It waits on the
+  transport, decodes, handles, and also sends our 1 Hz HEARTBEAT and the TIMESYNC requests.
+- ``threaded=False`` (lockstep): no thread; :meth:`service` does the same work and is called from
+  ``poll()`` and from every wait of a command, which advances simulated time through the injected
+  clock's ``sleep`` between services.
+
+Nothing escapes :meth:`service`: malformed bytes are counted by the codec, messages from another
+system id and non-finite or out-of-order samples are counted and dropped.
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+from collections import deque
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+
+from drivers.clocksync import ClockSync
+from drivers.mavlink import decode
+from drivers.mavlink.codec import MavCodec, mav
+from drivers.mavlink.modes import MAV_AUTOPILOT_INVALID, MAV_TYPE_GCS
+from drivers.rates import RateMeter
+from drivers.transport import ByteTransport
+from groundstation.config.link import LinkConfig
+from groundstation.core.types import AttitudeSample, StatusText
+from groundstation.ports import (
+    Clock,
+    LinkEvent,
+    LinkEventKind,
+    LinkSample,
+    MessageTap,
+)
+
+log = logging.getLogger(__name__)
+
+IMU_NAMES = ("HIGHRES_IMU", "SCALED_IMU", "RAW_IMU")
+
+
+class MavlinkSession:
+    def __init__(self, transport: ByteTransport, clock: Clock, cfg: LinkConfig, *, threaded: bool):
+        self.transport = transport
+        self.clock = clock
+        self.cfg = cfg
+        self.threaded = threaded
+        self.codec = MavCodec(cfg.system_id, cfg.component_id)
+        self.lock = threading.RLock()
+        self.changed = threading.Condition(self.lock)
+        """notified after every batch of received messages (threaded waits)"""
+        self.sync = ClockSync(cfg.timesync_window, cfg.reboot_backjump_s)
+        self.meter = RateMeter(cfg.rate_window_s)
+        self.samples: deque[LinkSample] = deque(maxlen=100000)
+        self.counters: dict[str, int] = {
+            "foreign_system": 0, "other_component": 0, "nonfinite": 0, "out_of_order": 0,
+            "handler_errors": 0, "statustext": 0, "dropped_samples": 0,
+        }
+        self.target_system: int | None = cfg.target_system or None
+        self.target_component = 1
+        self.first_heartbeat: Any | None = None
+        self.last_rx_s: float | None = None
+        self.last_hb_s: float | None = None
+        self.connected = False
+        self.messages_received = 0
+        self.latest_attitude: AttitudeSample | None = None
+        self.recent_texts: deque[StatusText] = deque(maxlen=64)
+        self._tap: MessageTap | None = None
+        self._tx_lock = threading.Lock()
+        self._next_hb_s = -1.0
+        self._next_ts_s = -1.0
+        self._ts_burst = 0
+        self._text_chunks: dict[int, list[bytes]] = {}
+        self._reboots_seen = 0
+        self._thread: threading.Thread | None = None
+        self._running = False
+        self.handlers: dict[str, Callable[[Any, float], None]] = {}
+        """message type → handler(msg, t_recv), registered by the driver"""
+        self.on_reboot: Callable[[float], None] | None = None
+
+    # --- lifecycle ----------------------------------------------------------------------------
+
+    def start(self) -> None:
+        if self.threaded and self._thread is None:
+            self._running = True
+            self._thread = threading.Thread(target=self._reader, name="mavlink-reader", daemon=True)
+            self._thread.start()
+
+    def stop(self) -> None:
+        self._running = False
+        if self._thread is not None:
+            self._thread.join(timeout=2.0)
+            self._thread = None
+
+    def _reader(self) -> None:
+        while self._running:
+            try:
+                self.transport.wait(0.02)
+                self.service()
+            except Exception:  # the reader must survive anything; bugs are logged, not fatal
+                self.counters["handler_errors"] += 1
+                log.exception("MAVLink reader error")
+
+    def set_tap(self, tap: MessageTap | None) -> None:
+        self._tap = tap
+
+    # --- sending ------------------------------------------------------------------------------
+
+    def send(self, raw: bytes) -> None:
+        with self._tx_lock:
+            self.transport.write(raw)
+        tap = self._tap
+        if tap is not None:
+            try:
+                tap(True, self.clock.now(), raw)
+            except Exception:  # a broken tap must not break the link
+                log.exception("message tap failed")
+
+    def encode_send(self, name: str, *args: Any) -> None:
+        self.send(self.codec.encode(name, *args))
+
+    def send_heartbeat(self) -> None:
+        self.encode_send("heartbeat", MAV_TYPE_GCS, MAV_AUTOPILOT_INVALID, 0, 0,
+                         mav.MAV_STATE_ACTIVE)
+
+    def send_timesync(self, now: float) -> None:
+        self.encode_send("timesync", 0, self.sync.request(now))
+
+    def command_long(self, cmd: int, params: list[float], confirmation: int = 0) -> None:
+        p = (list(params) + [0.0] * 7)[:7]
+        self.encode_send("command_long", self.target_system or 0, self.target_component, cmd,
+                         confirmation, *p)
+
+    # --- receiving ----------------------------------------------------------------------------
+
+    def service(self) -> None:
+        """Read what arrived, handle it, then the periodic duties (heartbeat, TIMESYNC,
+        liveness)."""
+        data = self.transport.read()
+        now = self.clock.now()
+        if data:
+            msgs = self.codec.decode(data)
+            with self.lock:
+                for m in msgs:
+                    self._dispatch(m, now)
+                self.changed.notify_all()
+        with self.lock:
+            self._periodic(now)
+
+    def _dispatch(self, m: Any, t: float) -> None:
+        tap = self._tap
+        if tap is not None:
+            try:
+                tap(False, t, bytes(m.get_msgbuf()))
+            except Exception:
+                log.exception("message tap failed")
+        src, comp = m.get_srcSystem(), m.get_srcComponent()
+        kind = m.get_type()
+        if self.target_system is None or self.first_heartbeat is None:
+            autopilot = (kind == "HEARTBEAT" and m.type != MAV_TYPE_GCS
+                         and m.autopilot != MAV_AUTOPILOT_INVALID)
+            if autopilot and (self.target_system is None or src == self.target_system):
+                self.target_system, self.target_component = src, comp
+                self.first_heartbeat = m
+            else:
+                return
+        if src != self.target_system:
+            self.counters["foreign_system"] += 1
+            return
+        if comp != self.target_component:
+            self.counters["other_component"] += 1
+            return
+        self.messages_received += 1
+        self.last_rx_s = t
+        if not self.connected:
+            self.connected = True
+            if self.messages_received > 1:
+                self.samples.append(LinkEvent(t, LinkEventKind.LINK_RESTORED))
+        conv = decode.CONVERTERS.get(kind)
+        tv = decode.vehicle_time_s(m) if conv is not None else None
+        if tv is None:
+            self.meter.tick(kind, t)  # stamped telemetry ticks at its measurement time instead
+        try:
+            if kind == "HEARTBEAT":
+                self.last_hb_s = t
+            elif kind == "TIMESYNC":
+                self._timesync(m, t)
+                return
+            elif kind == "STATUSTEXT":
+                self._statustext(m, t)
+            if conv is not None:
+                self._telemetry(kind, conv, m, t, tv)
+            handler = self.handlers.get(kind)
+            if handler is not None:
+                handler(m, t)
+        except (ValueError, TypeError, OverflowError, KeyError, IndexError) as exc:
+            self.counters["handler_errors"] += 1
+            log.debug("dropped %s: %r", kind, exc)
+
+    def _timesync(self, m: Any, t: float) -> None:
+        if m.tc1 == 0:  # the vehicle asks us: answer with our time
+            self.encode_send("timesync", max(1, int(round(t * 1e9))), m.ts1)
+            return
+        before = self.sync.reboots
+        self.sync.on_reply(int(m.tc1), int(m.ts1), t)
+        if self.sync.reboots != before:
+            self._rebooted(t)
+
+    def _telemetry(self, kind: str, conv: Any, m: Any, t: float, tv: float | None) -> None:
+        t_meas = t
+        if tv is not None:
+            if not np.isfinite(tv):
+                self.counters["nonfinite"] += 1
+                return
+            before = self.sync.reboots
+            stamped = self.sync.stamp(kind, tv, t)
+            if self.sync.reboots != before:
+                self._rebooted(t)
+                stamped = self.sync.stamp(kind, tv, t)
+            if stamped is None:
+                self.counters["out_of_order"] += 1
+                return
+            t_meas = stamped
+            # achieved rate on the vehicle's clock: free of our polling and transport jitter
+            self.meter.tick(kind, t_meas)
+        try:
+            out = conv(m, t_meas, t)
+        except ValueError:
+            self.counters["nonfinite"] += 1
+            return
+        for s in out:
+            if isinstance(s, AttitudeSample):
+                self.latest_attitude = s
+            self._push(s)
+
+    def _statustext(self, m: Any, t: float) -> None:
+        raw = m.text if isinstance(m.text, bytes | bytearray) else str(m.text).encode("utf-8",
+                                                                                      "replace")
+        raw = raw.split(b"\x00", 1)[0]
+        tid = int(getattr(m, "id", 0) or 0)
+        if tid:
+            parts = self._text_chunks.setdefault(tid, [])
+            parts.append(raw)
+            if len(raw) >= 50 and len(parts) < 5:
+                return  # more chunks follow
+            raw = b"".join(self._text_chunks.pop(tid))
+        self.counters["statustext"] += 1
+        st = StatusText(t, int(m.severity), raw.decode("utf-8", "replace"))
+        self.recent_texts.append(st)
+        self._push(st)
+
+    def _push(self, s: LinkSample) -> None:
+        if len(self.samples) == self.samples.maxlen:
+            self.counters["dropped_samples"] += 1
+        self.samples.append(s)
+
+    def _rebooted(self, t: float) -> None:
+        self.samples.append(LinkEvent(t, LinkEventKind.VEHICLE_REBOOT,
+                                      f"vehicle time went backwards (reboot {self.sync.reboots})"))
+        self._ts_burst = 5
+        self._next_ts_s = t
+        if self.on_reboot is not None:
+            self.on_reboot(t)
+
+    # --- periodic duties ----------------------------------------------------------------------
+
+    def _periodic(self, now: float) -> None:
+        if now >= self._next_hb_s:
+            self._next_hb_s = max(self._next_hb_s + self.cfg.heartbeat_period_s, now + 0.5
+                                  * self.cfg.heartbeat_period_s)
+            self.send_heartbeat()
+        if self.first_heartbeat is not None and now >= self._next_ts_s:
+            period = self.cfg.timesync_period_s
+            if self._ts_burst > 0:  # converge quickly after connecting or a reboot
+                self._ts_burst -= 1
+                period = min(period, 0.1)
+            self._next_ts_s = now + period
+            self.send_timesync(now)
+        if self.connected and self.last_rx_s is not None \
+                and now - self.last_rx_s > self.cfg.link_timeout_s:
+            self.connected = False
+            quiet = now - self.last_rx_s
+            self.samples.append(LinkEvent(now, LinkEventKind.LINK_LOST,
+                                          f"nothing from the autopilot for {quiet:.1f} s"))
+
+    def begin_sync(self) -> None:
+        self._ts_burst = 5
+        self._next_ts_s = -1.0
+
+    # --- waiting (both modes) -----------------------------------------------------------------
+
+    def wait_until(self, pred: Callable[[], bool], timeout_s: float) -> bool:
+        """Wait until ``pred()`` (checked under the lock) or ``timeout_s`` of the injected clock.
+        Lockstep: services the link and sleeps the clock (advancing the simulation)."""
+        deadline = self.clock.now() + timeout_s
+        while True:
+            if not self.threaded:
+                self.service()
+            with self.lock:
+                if pred():
+                    return True
+                remaining = deadline - self.clock.now()
+                if remaining <= 0:
+                    return False
+                if self.threaded:
+                    self.changed.wait(min(remaining, 0.05))
+                    continue
+            self.clock.sleep(min(self.cfg.lockstep_poll_s, remaining))
+
+    def drain(self) -> list[LinkSample]:
+        if not self.threaded:
+            self.service()
+        out: list[LinkSample] = []
+        pop = self.samples.popleft
+        try:
+            while True:
+                out.append(pop())
+        except IndexError:
+            pass
+        return out
+
+    def texts_since(self, t: float) -> list[StatusText]:
+        """STATUSTEXT received at or after ground time ``t`` (kept briefly for command reasons)."""
+        return [s for s in self.recent_texts if s.t_recv_s >= t]

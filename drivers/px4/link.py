@@ -1,0 +1,603 @@
+"""PX4 over MAVSDK 4.x, the native binding (groundstation.ports.VehicleLink).
+
+    link = Px4Link("udpin:0.0.0.0:14540", MonotonicClock(), cfg.link)   # or "udpin://0.0.0.0:14540"
+    link.connect(); link.request_rates(cfg.link.rates_hz())
+    setup = link.prepare_attitude_control()
+    link.set_hover_throttle(setup.hover_throttle_param, m * g)
+    link.send_attitude_target(cmd)   # before set_mode(OFFBOARD): PX4 needs the stream first
+    link.set_mode(FlightMode.OFFBOARD)
+
+MAVSDK brings its own MAVLink stack and threads; this driver adds one housekeeping thread (10 Hz):
+TIMESYNC exchanges (through the mavlink_direct plugin; the offset maps the telemetry's
+``timestamp_us`` to ground time), link-loss detection, and the offboard watchdog. MAVSDK repeats the
+last offboard setpoint at 20 Hz by itself, which would hide a stalled application from PX4's
+COM_OF_LOSS_T failsafe; so when no target came for ``cfg.px4_target_stale_s`` the watchdog stops
+offboard (``Offboard.stop()``: PX4 switches to Hold) and reports a MODE_CHANGED event with
+``commanded`` False. Real time only (MAVSDK runs on the wall clock); lockstep runs use ArduPilot.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import threading
+from collections import deque
+from collections.abc import Mapping
+from typing import Any
+
+import numpy as np
+
+from drivers.clocksync import ClockSync
+from drivers.mavlink.modes import (
+    MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
+    MAV_MODE_FLAG_SAFETY_ARMED,
+    PX4_MODES,
+    px4_mode,
+)
+from drivers.px4 import convert
+from drivers.rates import RateMeter
+from groundstation.config.link import LinkConfig
+from groundstation.core.frames import quat_to_euler
+from groundstation.core.types import AttitudeCommand, FlightMode, StatusText, VehicleStatus
+from groundstation.ports import (
+    AttitudeControlSetup,
+    AutopilotKind,
+    Clock,
+    CommandRejected,
+    CommandResult,
+    LinkEvent,
+    LinkEventKind,
+    LinkHealth,
+    LinkLost,
+    LinkSample,
+    MessageTap,
+    VehicleIdentity,
+)
+
+log = logging.getLogger(__name__)
+
+#: our stream names → the MAVSDK rate setter (and the MAVLink message it requests)
+RATE_SETTERS = {
+    "ATTITUDE_QUATERNION": "set_rate_attitude_quaternion",
+    "ATTITUDE": "set_rate_attitude_quaternion",
+    "HIGHRES_IMU": "set_rate_imu", "SCALED_IMU": "set_rate_scaled_imu",
+    "RAW_IMU": "set_rate_raw_imu",
+    "LOCAL_POSITION_NED": "set_rate_position_velocity_ned",
+    "GLOBAL_POSITION_INT": "set_rate_velocity_ned", "BATTERY_STATUS": "set_rate_battery",
+    "SYS_STATUS": "set_rate_battery",
+}
+#: our stream names → the name the rate meter counts (one per MAVSDK subscription)
+METER_NAME = {"ATTITUDE": "ATTITUDE_QUATERNION", "SYS_STATUS": "BATTERY_STATUS"}
+
+
+class Px4Link:
+    kind = AutopilotKind.PX4
+
+    def __init__(self, url: str, clock: Clock, cfg: LinkConfig | None = None):
+        self.cfg = cfg or LinkConfig()
+        self.clock = clock
+        self.url = convert.mavsdk_url(url, self.cfg.baud)
+        self._lock = threading.RLock()
+        self._samples: deque[LinkSample] = deque(maxlen=100000)
+        self._sync = ClockSync(self.cfg.timesync_window, self.cfg.reboot_backjump_s)
+        self._meter = RateMeter(self.cfg.rate_window_s)
+        self._counters = {"nonfinite": 0, "out_of_order": 0, "callback_errors": 0,
+                          "foreign_system": 0, "statustext": 0}
+        self._texts: deque[StatusText] = deque(maxlen=64)
+        self._status: VehicleStatus | None = None
+        self._identity: VehicleIdentity | None = None
+        self._rates: Any = None
+        self._hover: tuple[float, float] | None = None
+        self._requested: dict[str, float] = {}
+        self._pending_mode: tuple[FlightMode, float] | None = None
+        self._pending_arm: tuple[bool, float] | None = None
+        self._last_rx_s: float | None = None
+        self._last_hb_s: float | None = None
+        self._connected = False
+        self._targets_sent = 0
+        self._last_target_s: float | None = None
+        self._offboard_active = False
+        self._watchdog_stops = 0
+        self._received = 0
+        self._sdk: Any = None
+        self._system: Any = None
+        self._thread: threading.Thread | None = None
+        self._running = False
+        self._next_ts_s = 0.0
+        self._ts_burst = 5
+        self._int_params: set[str] = set()
+
+    # --- connection ---------------------------------------------------------------------------
+
+    def connect(self, timeout_s: float | None = None) -> VehicleIdentity:
+        from mavsdk import ComponentType, Configuration, Mavsdk
+        from mavsdk.plugins.action.action import Action
+        from mavsdk.plugins.mavlink_direct.mavlink_direct import MavlinkDirect
+        from mavsdk.plugins.offboard.offboard import Offboard
+        from mavsdk.plugins.param.param import Param
+        from mavsdk.plugins.telemetry.telemetry import Telemetry
+
+        timeout = self.cfg.connect_timeout_s if timeout_s is None else timeout_s
+        convert.route_mavsdk_logs()
+        conf = Configuration.create_with_component_type(ComponentType.GROUND_STATION)
+        conf.system_id = self.cfg.system_id
+        conf.component_id = self.cfg.component_id
+        self._sdk = Mavsdk(conf)
+        result = self._sdk.add_any_connection(self.url)
+        if int(result) != 0:  # ConnectionResult.SUCCESS
+            raise LinkLost(f"MAVSDK cannot open {self.url}: {result!r}")
+        system = self._sdk.first_autopilot(timeout)
+        if system is None:
+            self._sdk.destroy()
+            self._sdk = None
+            raise LinkLost(f"no PX4 autopilot within {timeout:.1f} s on {self.url}")
+        self._system = system
+        self.telemetry = Telemetry(system)
+        self.action = Action(system)
+        self.param = Param(system)
+        self.offboard = Offboard(system)
+        self.direct = MavlinkDirect(system)
+        self._subscribe()
+        now = self.clock.now()
+        self._last_rx_s = now
+        self._connected = True
+        ap = system.autopilot_type()
+        autopilot = {1: AutopilotKind.PX4, 2: AutopilotKind.ARDUPILOT}.get(int(ap),
+                                                                         AutopilotKind.OTHER)
+        self._identity = VehicleIdentity(int(system.get_system_id()), 1, autopilot, 2,
+                                         self._firmware(system))
+        self._running = True
+        self._thread = threading.Thread(target=self._housekeeping, name="px4-link", daemon=True)
+        self._thread.start()
+        deadline = self.clock.now() + min(2.0, timeout)
+        while self._status is None and self.clock.now() < deadline:
+            self.clock.sleep(0.02)
+        log.info("connected: %s", self._identity)
+        return self._identity
+
+    @staticmethod
+    def _firmware(system: Any) -> str:
+        try:
+            from mavsdk.plugins.info.info import Info
+
+            v = Info(system).get_version()
+            return f"{v.flight_sw_major}.{v.flight_sw_minor}.{v.flight_sw_patch}"
+        except Exception:  # InfoError: AUTOPILOT_VERSION not (yet) received
+            return ""
+
+    def close(self) -> None:
+        self._running = False
+        if self._thread is not None:
+            self._thread.join(timeout=2.0)
+            self._thread = None
+        if self._sdk is not None:
+            self._sdk.destroy()
+            self._sdk = None
+
+    @property
+    def identity(self) -> VehicleIdentity | None:
+        return self._identity
+
+    def set_message_tap(self, tap: MessageTap | None) -> None:
+        """MAVSDK gives no raw bytes on UDP/TCP links: the tap is never called."""
+
+    def _need(self) -> None:
+        if self._system is None:
+            raise LinkLost("not connected: call connect() first")
+        if not self._connected:
+            raise LinkLost("the autopilot is not answering (link lost)")
+
+    # --- subscriptions (MAVSDK callback thread) -----------------------------------------------
+
+    def _guard(self, fn: Any) -> Any:
+        def cb(data: Any, user_data: Any = None) -> None:
+            t = self.clock.now()
+            try:
+                with self._lock:
+                    self._last_rx_s = t
+                    self._received += 1
+                    if not self._connected:
+                        self._connected = True
+                        self._samples.append(LinkEvent(t, LinkEventKind.LINK_RESTORED))
+                    fn(data, t)
+            except ValueError:
+                self._counters["nonfinite"] += 1
+            except Exception:  # a callback must never raise into MAVSDK
+                self._counters["callback_errors"] += 1
+                log.exception("MAVSDK callback failed")
+        return cb
+
+    def _subscribe(self) -> None:
+        tel = self.telemetry
+        tel.subscribe_attitude_angular_velocity_body(self._guard(self._on_rates))
+        tel.subscribe_attitude_quaternion(self._guard(self._on_quaternion))
+        tel.subscribe_imu(self._guard(self._on_imu))
+        tel.subscribe_velocity_ned(self._guard(self._on_velocity))
+        tel.subscribe_position_velocity_ned(self._guard(self._on_posvel))
+        tel.subscribe_battery(self._guard(self._on_battery))
+        tel.subscribe_status_text(self._guard(self._on_text))
+        self.direct.subscribe_message("HEARTBEAT", self._guard(self._on_heartbeat))
+        self.direct.subscribe_message("TIMESYNC", self._guard(self._on_timesync))
+
+    def _stamp(self, stream: str, t_us: int, t: float) -> float | None:
+        if not t_us:
+            return t
+        before = self._sync.reboots
+        out = self._sync.stamp(stream, t_us * 1e-6, t)
+        if self._sync.reboots != before:
+            self._samples.append(LinkEvent(t, LinkEventKind.VEHICLE_REBOOT,
+                                           "vehicle time went backwards"))
+            self._ts_burst = 5
+            out = self._sync.stamp(stream, t_us * 1e-6, t)
+        if out is None:
+            self._counters["out_of_order"] += 1
+        return out
+
+    def _on_rates(self, r: Any, t: float) -> None:
+        self._rates = r
+
+    def _on_quaternion(self, q: Any, t: float) -> None:
+        self._meter.tick("ATTITUDE_QUATERNION", t)
+        t_meas = self._stamp("attitude", int(q.timestamp_us), t)
+        if t_meas is not None:
+            self._samples.append(convert.attitude(q, self._rates, t_meas, t))
+
+    def _on_imu(self, m: Any, t: float) -> None:
+        self._meter.tick("HIGHRES_IMU", t)
+        t_meas = self._stamp("imu", int(m.timestamp_us), t)
+        if t_meas is not None:
+            self._samples.append(convert.imu(m, t_meas, t))
+
+    def _untimed(self, t: float) -> float:
+        rtt = self._sync.rtt_s
+        return t - 0.5 * rtt if rtt is not None else t
+
+    def _on_velocity(self, v: Any, t: float) -> None:
+        self._meter.tick("GLOBAL_POSITION_INT", t)
+        self._samples.append(convert.velocity(v, self._untimed(t), t))
+
+    def _on_posvel(self, pv: Any, t: float) -> None:
+        self._meter.tick("LOCAL_POSITION_NED", t)
+        tm = self._untimed(t)
+        self._samples.append(convert.position(pv.position, tm, t))
+        self._samples.append(convert.velocity(pv.velocity, tm, t))
+
+    def _on_battery(self, b: Any, t: float) -> None:
+        self._meter.tick("BATTERY_STATUS", t)
+        self._samples.append(convert.battery(b, t))
+
+    def _on_text(self, s: Any, t: float) -> None:
+        st = convert.status_text(s, t)
+        self._counters["statustext"] += 1
+        self._texts.append(st)
+        self._samples.append(st)
+
+    def _on_heartbeat(self, msg: Any, t: float) -> None:
+        if self._identity is not None and msg.system_id != self._identity.system_id:
+            self._counters["foreign_system"] += 1
+            return
+        if msg.component_id != 1:
+            return
+        f = convert.fields(msg)
+        custom, base = int(f.get("custom_mode", 0)), int(f.get("base_mode", 0))
+        self._meter.tick("HEARTBEAT", t)
+        self._last_hb_s = t
+        mode = px4_mode(custom)
+        armed = bool(base & MAV_MODE_FLAG_SAFETY_ARMED)
+        st = VehicleStatus(t, mode, armed, custom, int(f.get("system_status", 0)))
+        prev, self._status = self._status, st
+        self._samples.append(st)
+        if prev is None:
+            return
+        if prev.custom_mode != custom:
+            pm = self._pending_mode
+            commanded = pm is not None and pm[0] is mode and t <= pm[1]
+            if commanded:
+                self._pending_mode = None
+            if mode is not FlightMode.OFFBOARD:
+                self._offboard_active = False
+            self._samples.append(LinkEvent(t, LinkEventKind.MODE_CHANGED,
+                                           f"{prev.mode.value} -> {mode.value}", mode, prev.mode,
+                                           commanded))
+        if prev.armed != armed:
+            pa = self._pending_arm
+            commanded = pa is not None and pa[0] == armed and t <= pa[1]
+            kind = LinkEventKind.ARMED if armed else LinkEventKind.DISARMED
+            self._samples.append(LinkEvent(t, kind, "", mode, None, commanded))
+
+    def _on_timesync(self, msg: Any, t: float) -> None:
+        f = convert.fields(msg)
+        tc1, ts1 = int(f.get("tc1", 0)), int(f.get("ts1", 0))
+        if tc1 != 0:
+            before = self._sync.reboots
+            self._sync.on_reply(tc1, ts1, t)
+            if self._sync.reboots != before:
+                self._samples.append(LinkEvent(t, LinkEventKind.VEHICLE_REBOOT,
+                                               "vehicle clock jumped"))
+
+    # --- housekeeping thread ------------------------------------------------------------------
+
+    def _housekeeping(self) -> None:
+        while self._running:
+            try:
+                self._tick(self.clock.now())
+            except Exception:  # keep the watchdog alive whatever happens
+                log.exception("px4 housekeeping")
+            self.clock.sleep(0.05)
+
+    def _tick(self, now: float) -> None:
+        if now >= self._next_ts_s and self._connected:
+            period = 0.1 if self._ts_burst > 0 else self.cfg.timesync_period_s
+            self._ts_burst = max(0, self._ts_burst - 1)
+            self._next_ts_s = now + period
+            self._send_direct("TIMESYNC", {"tc1": 0, "ts1": self._sync.request(now)})
+        with self._lock:
+            if self._connected and self._last_rx_s is not None \
+                    and now - self._last_rx_s > self.cfg.link_timeout_s:
+                self._connected = False
+                self._samples.append(LinkEvent(now, LinkEventKind.LINK_LOST,
+                                               f"nothing from the autopilot for "
+                                               f"{now - self._last_rx_s:.1f} s"))
+            stale = (self._offboard_active and self._last_target_s is not None
+                     and now - self._last_target_s > self.cfg.px4_target_stale_s)
+        if stale:
+            self._offboard_active = False
+            self._watchdog_stops += 1
+            log.warning("no attitude target for %.2f s: stopping offboard",
+                        now - (self._last_target_s or now))
+            try:
+                self.offboard.stop()
+            except Exception as exc:  # OffboardError: the vehicle decides (COM_OF_LOSS_T)
+                log.warning("offboard stop: %s", exc)
+
+    def _send_direct(self, name: str, fields: Mapping[str, Any]) -> None:
+        import json
+
+        from mavsdk.plugins.mavlink_direct.mavlink_direct import MavlinkMessage
+
+        ident = self._identity
+        msg = MavlinkMessage(message_name=name, system_id=self.cfg.system_id,
+                             component_id=self.cfg.component_id,
+                             target_system_id=ident.system_id if ident else 1,
+                             target_component_id=1, fields_json=json.dumps(dict(fields)))
+        try:
+            self.direct.send_message(msg)
+        except Exception as exc:  # MavlinkDirectError: nothing to do but count
+            self._counters["callback_errors"] += 1
+            log.debug("mavlink_direct %s: %s", name, exc)
+
+    def _command_long(self, command: int, params: list[float], timeout_s: float) -> int | None:
+        """A COMMAND_LONG through mavlink_direct (MAVSDK retransmits); the MAV_RESULT or None."""
+        import json
+
+        from mavsdk.plugins.mavlink_direct.mavlink_direct import MavlinkMessage
+
+        ident = self._identity
+        p = (list(params) + [0.0] * 7)[:7]
+        f = {"target_system": ident.system_id if ident else 1, "target_component": 1,
+             "command": int(command), "confirmation": 0}
+        f.update({f"param{i + 1}": float(v) for i, v in enumerate(p)})
+        msg = MavlinkMessage(message_name="COMMAND_LONG", system_id=self.cfg.system_id,
+                             component_id=self.cfg.component_id,
+                             target_system_id=f["target_system"], target_component_id=1,
+                             fields_json=json.dumps(f))
+        try:
+            ack = self.direct.send_command(msg)
+        except Exception as exc:  # no final ACK
+            log.debug("command %d: %s", command, exc)
+            return None
+        return int(convert.fields(ack).get("result", -1))
+
+    # --- telemetry ----------------------------------------------------------------------------
+
+    def poll(self) -> list[LinkSample]:
+        out: list[LinkSample] = []
+        pop = self._samples.popleft
+        try:
+            while True:
+                out.append(pop())
+        except IndexError:
+            pass
+        return out
+
+    def request_rates(self, rates_hz: Mapping[str, float]) -> dict[str, bool]:
+        self._need()
+        out = {}
+        for name, hz in rates_hz.items():
+            setter = RATE_SETTERS.get(name)
+            if setter is None:
+                out[name] = False
+                continue
+            try:
+                getattr(self.telemetry, setter)(float(hz))
+                out[name] = True
+                self._requested[METER_NAME.get(name, name)] = float(hz)
+            except Exception as exc:  # TelemetryError
+                log.warning("rate %s: %s", name, exc)
+                out[name] = False
+        return out
+
+    # --- commands -----------------------------------------------------------------------------
+
+    def _reasons(self, t0: float) -> tuple[str, ...]:
+        self.clock.sleep(self.cfg.statustext_grace_s)
+        with self._lock:
+            return tuple(s.text for s in self._texts if s.t_recv_s >= t0 and s.severity <= 4)
+
+    def arm(self, timeout_s: float = 5.0) -> CommandResult:
+        return self._arm_disarm(True, False, timeout_s)
+
+    def disarm(self, force: bool = False, timeout_s: float = 5.0) -> CommandResult:
+        return self._arm_disarm(False, force, timeout_s)
+
+    def _arm_disarm(self, arm: bool, force: bool, timeout_s: float) -> CommandResult:
+        self._need()
+        t0 = self.clock.now()
+        with self._lock:
+            self._pending_arm = (arm, t0 + timeout_s + 2.0)
+        if force:
+            res = self._command_long(400, [1.0 if arm else 0.0, 21196.0], timeout_s)
+            ok = res == 0
+            code = res
+        else:
+            try:
+                (self.action.arm if arm else self.action.disarm)()
+                ok, code = True, 0
+            except Exception as exc:  # ActionError with an ActionResult
+                ok, code = False, int(getattr(exc, "result", -1))
+        if ok:
+            deadline = t0 + timeout_s
+            while ((self._status is None or self._status.armed != arm)
+                   and self.clock.now() < deadline):
+                self.clock.sleep(0.02)
+            return CommandResult(True, 0)
+        reasons = self._reasons(t0) or (f"{'arm' if arm else 'disarm'} refused (result {code})",)
+        return CommandResult(False, code, reasons)
+
+    def set_mode(self, mode: FlightMode, timeout_s: float = 5.0) -> CommandResult:
+        self._need()
+        if mode not in PX4_MODES:
+            return CommandResult(False, None, (f"{mode.value} is not a PX4 mode",))
+        t0 = self.clock.now()
+        if self._status is not None and self._status.mode is mode:
+            return CommandResult(True, 0)
+        with self._lock:
+            self._pending_mode = (mode, t0 + max(timeout_s, self.cfg.mode_confirm_timeout_s) + 1.0)
+        if mode is FlightMode.OFFBOARD:
+            if self._last_target_s is None:
+                return CommandResult(False, None, ("offboard needs the setpoint stream first: send "
+                                                   "attitude targets before set_mode(OFFBOARD)",))
+            try:
+                self.offboard.start()
+            except Exception as exc:  # OffboardError
+                return CommandResult(False, int(getattr(exc, "result", -1)),
+                                     self._reasons(t0) or (f"offboard start: {exc}",))
+            self._offboard_active = True
+            self._last_target_s = self.clock.now()
+        else:
+            main, sub = PX4_MODES[mode]
+            res = self._command_long(176, [MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, int(main), int(sub)],
+                                     timeout_s)
+            if res != 0:
+                return CommandResult(False, res, self._reasons(t0) or
+                                     (f"mode {mode.value}: result {res}",))
+        deadline = self.clock.now() + self.cfg.mode_confirm_timeout_s
+        while self.clock.now() < deadline:
+            if self._status is not None and self._status.mode is mode:
+                return CommandResult(True, 0)
+            if mode is FlightMode.OFFBOARD:  # MAVSDK keeps the stream: no watchdog stop meanwhile
+                self._last_target_s = self.clock.now()
+            self.clock.sleep(0.02)
+        return CommandResult(False, 0, (f"mode {mode.value} not shown by the HEARTBEAT",))
+
+    def takeoff(self, height_m: float, timeout_s: float = 5.0) -> CommandResult:
+        self._need()
+        t0 = self.clock.now()
+        try:
+            self.action.set_takeoff_altitude(float(height_m))
+            self.action.takeoff()
+        except Exception as exc:  # ActionError
+            return CommandResult(False, int(getattr(exc, "result", -1)),
+                                 self._reasons(t0) or (f"take-off: {exc}",))
+        return CommandResult(True, 0)
+
+    # --- parameters ---------------------------------------------------------------------------
+
+    def get_param(self, name: str, timeout_s: float = 3.0) -> float:
+        self._need()
+        from mavsdk.plugins.param.param import ParamError
+
+        try:
+            if name not in self._int_params:
+                return float(self.param.get_param_float(name))
+        except ParamError as exc:
+            if "WRONG_TYPE" not in repr(exc.result):
+                raise CommandRejected(f"{name}: {exc.result!r}") from None
+        try:
+            v = float(self.param.get_param_int(name))
+        except ParamError as exc:
+            raise CommandRejected(f"{name}: {exc.result!r}") from None
+        self._int_params.add(name)
+        return v
+
+    def set_param(self, name: str, value: float, timeout_s: float = 3.0) -> float:
+        self._need()
+        from mavsdk.plugins.param.param import ParamError
+
+        if not math.isfinite(value):
+            raise CommandRejected(f"{name}: refusing to send a non-finite value {value!r}")
+        self.get_param(name, timeout_s)
+        try:
+            if name in self._int_params:
+                self.param.set_param_int(name, int(round(value)))
+            else:
+                self.param.set_param_float(name, float(value))
+        except ParamError as exc:
+            raise CommandRejected(f"{name} = {value}: {exc.result!r}") from None
+        return self.get_param(name, timeout_s)
+
+    def prepare_attitude_control(self, timeout_s: float = 10.0) -> AttitudeControlSetup:
+        cfg = self.cfg
+        vals = {n: self.get_param(n, timeout_s) for n in
+                ("MPC_THR_HOVER", "COM_OF_LOSS_T", "COM_OBL_RC_ACT", "NAV_DLL_ACT")}
+        loss = vals["COM_OF_LOSS_T"]
+        ok = cfg.guid_timeout_lo_s <= loss <= cfg.guid_timeout_hi_s
+        warnings = [] if ok else [f"COM_OF_LOSS_T = {loss:g} s outside [{cfg.guid_timeout_lo_s:g}, "
+                                  f"{cfg.guid_timeout_hi_s:g}] s"]
+        if vals["NAV_DLL_ACT"] == 0:
+            warnings.append("NAV_DLL_ACT = 0: no data-link-loss failsafe on the vehicle")
+        return AttitudeControlSetup(True, vals["MPC_THR_HOVER"], loss, ok, False, False,
+                                    int(vals["NAV_DLL_ACT"]), 0, vals, tuple(warnings))
+
+    # --- targets ------------------------------------------------------------------------------
+
+    def set_hover_throttle(self, hover_throttle: float, hover_thrust_n: float) -> None:
+        if not (0.0 < hover_throttle < 1.0 and hover_thrust_n > 0.0):
+            raise ValueError(f"bad hover map: throttle {hover_throttle}, thrust {hover_thrust_n} N")
+        self._hover = (float(hover_throttle), float(hover_thrust_n))
+
+    def send_attitude_target(self, cmd: AttitudeCommand) -> None:
+        """Offboard attitude (degrees) + normalised thrust; PX4 applies no angle boost."""
+        if self._system is None:
+            raise LinkLost("not connected")
+        if self._hover is None:
+            raise CommandRejected("no newton-to-throttle map: call set_hover_throttle() first")
+        from mavsdk.plugins.offboard.offboard import Attitude
+
+        h, tn = self._hover
+        thr = min(max(h * cmd.thrust_n / tn, 0.0), 1.0)
+        roll, pitch, yaw = quat_to_euler(np.asarray(cmd.q_ned_frd, dtype=float))
+        try:
+            self.offboard.set_attitude(Attitude(math.degrees(roll), math.degrees(pitch),
+                                                math.degrees(yaw), thr))
+        except Exception as exc:  # OffboardError
+            raise CommandRejected(f"offboard set_attitude: {exc}") from None
+        self._targets_sent += 1
+        self._last_target_s = self.clock.now()
+
+    # --- time, status, health -----------------------------------------------------------------
+
+    def to_ground_time(self, t_vehicle_s: float) -> float:
+        return self._sync.to_ground(t_vehicle_s)
+
+    @property
+    def status(self) -> VehicleStatus | None:
+        return self._status
+
+    def health(self) -> LinkHealth:
+        now = self.clock.now()
+        with self._lock:
+            c = dict(self._counters, watchdog_offboard_stops=self._watchdog_stops,
+                     timesync_stale=self._sync.stale_replies)
+            if self._sdk is not None:
+                c["foreign_system"] = max(c["foreign_system"], self._sdk.system_count() - 1)
+            invalid = (c["nonfinite"] + c["out_of_order"] + c["callback_errors"]
+                       + c["foreign_system"])
+            hb_age = math.inf if self._last_hb_s is None else now - self._last_hb_s
+            return LinkHealth(
+                t_s=now, connected=self._connected, heartbeat_age_s=hb_age,
+                rates_hz=self._meter.rates(now), rtt_s=self._sync.rtt_s,
+                clock_offset_s=self._sync.offset if self._sync.synced else None,
+                messages_received=self._received, invalid_messages=invalid, bad_bytes=0,
+                reboots_detected=self._sync.reboots, targets_sent=self._targets_sent, counters=c,
+                requested_hz=dict(self._requested))

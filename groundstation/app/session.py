@@ -1,0 +1,330 @@
+"""Building and running flights: the simulated vehicle, the flight application, the scripted plan.
+
+- :class:`SimVehicle`: the built-in simulator served as a real vehicle — the world, its autopilot
+  emulator and the camera — either on real sockets (MAVLink over UDP, video as MJPEG over HTTP, the
+  world stepping in real time) or in-process for lockstep runs (a byte pipe and an in-process video
+  source on the simulated clock; MAVLink is still encoded and decoded).
+- :func:`open_app`: a FlightApp for a vehicle URL and a video source (real flights, SITL, sim).
+- :class:`FlightRun`: runs a :class:`~groundstation.app.plan.Plan` on a FlightApp and builds the
+  report (with the simulator's truth when there is one).
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from drivers.clock import MonotonicClock
+from drivers.mavlink.ardupilot import ArduPilotLink
+from drivers.sim.autopilot import make_emulator
+from drivers.sim.mjpeg import MjpegServer
+from drivers.sim.runner import RunnerClock, SimRunner
+from drivers.sim.video_inprocess import InProcessVideoSource
+from drivers.sim.world import World
+from drivers.transport import UdpTransport, pipe_pair
+from groundstation.app.clock import CooperativeClock
+from groundstation.app.flightapp import FlightApp
+from groundstation.app.fsm import FlightState
+from groundstation.app.plan import Plan, PlanStep
+from groundstation.app.recorder import FlightRecorder
+from groundstation.app.report import ExitReason, TruthPoint, build_report
+from groundstation.app.requests import Request
+from groundstation.config import Config
+from groundstation.config.link import AutopilotFlavour
+from groundstation.config.sections import SlopeMode
+from groundstation.ports import Clock, VehicleLink, VideoSource
+
+log = logging.getLogger(__name__)
+
+
+def make_link(cfg: Config, source: Any, clock: Clock, *, threaded: bool = True) -> VehicleLink:
+    """ArduPilot (pymavlink) or PX4 (mavsdk) driver, by ``cfg.link.autopilot``."""
+    if cfg.link.autopilot is AutopilotFlavour.PX4:
+        from drivers.px4.link import Px4Link
+
+        if not isinstance(source, str):
+            raise ValueError("the PX4 driver needs a connection URL (no lockstep)")
+        return Px4Link(source, clock, cfg.link)
+    return ArduPilotLink(source, clock, cfg.link, threaded=threaded)
+
+
+def make_video(source: str | int, clock: Clock, cfg: Config) -> VideoSource:
+    from drivers.video.source import OpenCvVideoSource
+
+    return OpenCvVideoSource(source, clock, cfg.video)
+
+
+class SimVehicle:
+    """The simulated vehicle with its endpoints (real time) or in-process ends (lockstep)."""
+
+    def __init__(self, cfg: Config, *, lockstep: bool, mavlink_port: int = 0, video_port: int = 0,
+                 host: str = "127.0.0.1") -> None:
+        self.cfg = cfg
+        self.lockstep = lockstep
+        self.world = World(cfg)
+        self.truth: list[TruthPoint] = []
+        self._truth_lock = threading.Lock()
+        self.mjpeg: MjpegServer | None = None
+        self.video: InProcessVideoSource | None = None
+        if lockstep:
+            emu_end, self.gs_end = pipe_pair("sim")
+            self.emulator = make_emulator(self.world, cfg, emu_end)
+            self.runner = SimRunner(self.world, self.emulator, self._on_frame)
+            self.clock: Clock = CooperativeClock(RunnerClock(self.runner))
+            self.video = InProcessVideoSource(self.clock.sleep, self.clock.now,
+                                              stall_s=cfg.video.stall_s)
+            self.link_source: Any = self.gs_end
+            self.video_source: Any = self.video
+        else:
+            self.transport = UdpTransport(bind=(host, mavlink_port))
+            self.emulator = make_emulator(self.world, cfg, self.transport)
+            self.mjpeg = MjpegServer(host, video_port)
+            self.runner = SimRunner(self.world, self.emulator, self._on_frame)
+            self.clock = MonotonicClock()
+            port = self.transport.local_port
+            self.link_source = f"udpout:{host}:{port}"
+            self.video_source = self.mjpeg.url
+
+    @property
+    def mavlink_url(self) -> str:
+        return self.link_source if isinstance(self.link_source, str) else "memory"
+
+    def _on_frame(self, frame: Any) -> None:
+        tr = frame.truth
+        # truth on the ground clock: simulated time in lockstep, the monotonic clock in real time
+        epoch = 0.0 if self.lockstep else (self.runner.realtime_epoch_s or 0.0)
+        with self._truth_lock:
+            self.truth.append(TruthPoint(float(frame.t_capture_s) + epoch, float(tr.clearance_m),
+                                         tuple(map(float, tr.normal_ned)), tuple(map(float, tr.p_ned)),
+                                         bool(tr.collided)))
+        if self.mjpeg is not None:
+            self.mjpeg.publish(frame)
+        if self.video is not None:
+            self.video.push(frame)
+
+    def current_truth(self) -> Any:
+        with self.runner.lock:
+            return self.world.truth
+
+    def truth_points(self) -> list[TruthPoint]:
+        with self._truth_lock:
+            return list(self.truth)
+
+    @property
+    def collided(self) -> bool:
+        return self.world.collision is not None
+
+    def start(self) -> None:
+        if not self.lockstep:
+            self.runner.start_realtime()
+
+    def stop(self) -> None:
+        self.runner.stop()
+        if isinstance(self.clock, CooperativeClock):
+            self.clock.close()
+        if self.mjpeg is not None:
+            self.mjpeg.stop()
+        if not self.lockstep:
+            self.transport.close()
+
+
+def open_app(cfg: Config, link_source: Any, video_source: Any, clock: Clock, *, lockstep: bool = False,
+             log_dir: Path | None = None, truth_fn: Callable[[], Any] | None = None) -> FlightApp:
+    """A FlightApp (not yet connected) for a link URL/transport and a video source/URL."""
+    link = make_link(cfg, link_source, clock, threaded=not lockstep)
+    video = video_source if not isinstance(video_source, str | int) else make_video(video_source, clock, cfg)
+    recorder = None
+    if log_dir is not None:
+        epoch = time.time() - clock.now()  # the one wall-clock read: tlog timestamps are Unix time
+        recorder = FlightRecorder(Path(log_dir), cfg, epoch)
+    return FlightApp(cfg, link, video, clock, recorder=recorder, lockstep=lockstep, truth_fn=truth_fn)
+
+
+@dataclass
+class FlightRun:
+    """Runs a plan (or waits for the operator) and builds the report."""
+
+    app: FlightApp
+    cfg: Config
+    scenario: str
+    sim: SimVehicle | None = None
+    plan: Plan | None = None
+    normals: list[tuple[float, np.ndarray]] = field(default_factory=list)
+    exit_reason: ExitReason | None = None
+    on_tick: Callable[[FlightApp], None] | None = None
+    _armed_at: int | None = None
+
+    def _plan_step(self) -> None:
+        app = self.app
+        if self.plan is None:
+            return
+        sup = app.supervisor
+        last = sup.failsafes[-1].kind.value if sup.failsafes else ""
+        if self._armed_at is None and app.fsm.state is FlightState.ARMED:
+            self._armed_at = len(app.fsm.transitions)
+        disarmed = self._armed_at is not None and any(
+            tr.new is FlightState.DISARMED for tr in app.fsm.transitions[self._armed_at:])
+        req = self.plan.step(app.clock.now(), app.fsm.state, len(sup.failsafes),
+                             app.pipeline.distance_since_engage_m, last, disarmed)
+        if req is not None:
+            res = app.request(Request(req.kind, req.values, req.override, source="plan"))
+            if not res.accepted:
+                log.warning("plan request %s refused: %s", req.kind.value, res.reason)
+                if self.plan.step_name is PlanStep.FOLLOWING and req.kind.value == "engage":
+                    self.plan.finish(ExitReason.ERROR, f"engage refused: {res.reason}")
+        est = app.pipeline.latest_estimate
+        if est is not None and app.fsm.state is FlightState.FOLLOWING:
+            self.normals.append((app.clock.now(), np.asarray(est.normal_ned, dtype=float)))
+
+    def done(self) -> bool:
+        if self.sim is not None and self.sim.collided:
+            self.exit_reason = ExitReason.COLLISION
+            return True
+        return self.plan is not None and self.plan.step_name is PlanStep.DONE
+
+    def run_lockstep(self, max_duration_s: float) -> ExitReason:
+        app = self.app
+        t_end = app.clock.now() + max_duration_s
+        period = 1.0 / self.cfg.flight.command_rate_min_hz
+        last_seq = -1
+        while app.clock.now() < t_end and not self.done():
+            frame = app.video.wait(last_seq, period)
+            if frame is not None:
+                last_seq = frame.seq
+            app.tick(frame)
+            self._plan_step()
+            if self.on_tick is not None:
+                self.on_tick(app)
+        return self._finish(app.clock.now() >= t_end)
+
+    def run_realtime(self, max_duration_s: float, stop: threading.Event | None = None) -> ExitReason:
+        app = self.app
+        t_end = app.clock.now() + max_duration_s
+        while app.clock.now() < t_end and not self.done() and not (stop and stop.is_set()):
+            self._plan_step()
+            if self.on_tick is not None:
+                self.on_tick(app)
+            time.sleep(0.05)
+        return self._finish(app.clock.now() >= t_end, interrupted=bool(stop and stop.is_set()))
+
+    def _finish(self, timed_out: bool, interrupted: bool = False) -> ExitReason:
+        if self.exit_reason is None:
+            if interrupted:
+                self.exit_reason = ExitReason.INTERRUPTED
+            elif self.plan is not None and self.plan.exit_reason is not None:
+                self.exit_reason = self.plan.exit_reason
+            elif timed_out:
+                self.exit_reason = ExitReason.TIMEOUT
+            else:
+                self.exit_reason = ExitReason.COMPLETED
+        return self.exit_reason
+
+    def following_spans(self) -> list[tuple[float, float]]:
+        spans, start = [], None
+        for tr in self.app.fsm.transitions:
+            if tr.new is FlightState.FOLLOWING and start is None:
+                start = tr.t_s
+            elif tr.old is FlightState.FOLLOWING and tr.new is not FlightState.FOLLOWING and start is not None:
+                spans.append((start, tr.t_s))
+                start = None
+        if start is not None:
+            spans.append((start, self.app.clock.now()))
+        return spans
+
+    def _window_axis(self, t: float, normal: np.ndarray) -> np.ndarray:
+        mode = self.cfg.control.slope_mode
+        if mode is SlopeMode.IDENTITY:
+            return np.array([0.0, 0.0, 1.0])
+        if mode is SlopeMode.KNOWN or not self.normals:
+            return normal
+        times = [a for a, _ in self.normals]
+        i = int(np.clip(np.searchsorted(times, t), 0, len(times) - 1))
+        return self.normals[i][1]
+
+    def report(self) -> dict[str, Any]:
+        app = self.app
+        sup = app.supervisor
+        truth = self.sim.truth_points() if self.sim is not None else []
+        lat = app.pipeline.video_latency_s
+        extra = {"transitions": [{"t_s": tr.t_s, "from": tr.old.value, "to": tr.new.value,
+                                  "reason": tr.reason} for tr in app.fsm.transitions],
+                 "plan_detail": self.plan.detail if self.plan else "",
+                 "hover_throttle_final": app.pipeline.hover_throttle,
+                 "commands_sent": app.stats.commands_sent}
+        if self.sim is not None:
+            extra["hover_throttle_true"] = float(getattr(self.sim.world, "hover_throttle", float("nan")))
+            col = self.sim.world.collision
+            extra["collision"] = None if col is None else {"t_s": col.t_s, "reason": col.reason,
+                                                           "speed_mps": col.speed_mps}
+            extra["frames_dropped_sim"] = int(getattr(self.sim.world, "frames_dropped", 0))
+        return build_report(
+            self.cfg, scenario=self.scenario, truth=truth, following=self.following_spans(),
+            window_axis_at=self._window_axis,
+            failsafes=[{"t_s": f.t_s, "kind": f.kind.value, "action": f.action, "reason": f.reason}
+                       for f in sup.failsafes],
+            exit_reason=self.exit_reason or ExitReason.COMPLETED,
+            frames_processed=app.stats.frames_processed,
+            frames_dropped=app.video.health().dropped + app.stats.frames_skipped,
+            loop_ms=app.stats.loop_ms, kp=sup.kp, kd=sup.kd, omega_star=sup.omega_star,
+            v_star_mps=sup.v_star_mps, video_latency_s=lat, imu_rate_hz=self.cfg.link.imu_rate_hz,
+            extra=extra)
+
+
+def plan_duration_s(cfg: Config) -> float:
+    """A generous upper bound on a scripted flight's duration."""
+    f = cfg.flight
+    return (f.arm_timeout_s + f.takeoff_timeout_s + f.settle_s + f.follow_time_s + f.land_timeout_s
+            + 10.0)
+
+
+def start_sim_flight(cfg: Config, *, lockstep: bool, log_dir: Path | None = None,
+                     scenario: str | None = None,
+                     on_tick: Callable[[FlightApp], None] | None = None) -> tuple[FlightRun, SimVehicle]:
+    """The simulated vehicle and a connected FlightApp with the scripted plan, not yet flying."""
+    sim = SimVehicle(cfg, lockstep=lockstep)
+    app = open_app(cfg, sim.link_source, sim.video_source, sim.clock, lockstep=lockstep,
+                   log_dir=log_dir, truth_fn=sim.current_truth)
+    if cfg.control.slope_mode is SlopeMode.KNOWN:
+        app.pipeline.known_normal_fn = lambda: np.asarray(sim.current_truth().normal_ned)
+    run = FlightRun(app, cfg, scenario or cfg.name, sim=sim, plan=Plan(cfg.flight), on_tick=on_tick)
+    try:
+        sim.start()
+        app.connect(cfg.link.connect_timeout_s)
+        if not lockstep:
+            app.start()
+    except BaseException:
+        close_run(run, sim)
+        raise
+    return run, sim
+
+
+def fly_sim(cfg: Config, *, lockstep: bool, log_dir: Path | None = None, duration_s: float | None = None,
+            scenario: str | None = None, on_ready: Callable[[FlightApp], None] | None = None,
+            on_tick: Callable[[FlightApp], None] | None = None,
+            stop: threading.Event | None = None) -> tuple[dict[str, Any], FlightRun, SimVehicle]:
+    """A whole scripted flight on the built-in simulator; returns (report, run, sim). The caller
+    stops ``run.app`` and ``sim`` (see :func:`close_run`)."""
+    run, sim = start_sim_flight(cfg, lockstep=lockstep, log_dir=log_dir, scenario=scenario,
+                                on_tick=on_tick)
+    if on_ready is not None:
+        on_ready(run.app)
+    limit = duration_s if duration_s is not None else plan_duration_s(cfg)
+    if lockstep:
+        run.run_lockstep(limit)
+    else:
+        run.run_realtime(limit, stop)
+    return run.report(), run, sim
+
+
+def close_run(run: FlightRun | None, sim: SimVehicle | None) -> None:
+    if run is not None:
+        run.app.stop()
+    if sim is not None:
+        sim.stop()

@@ -1,0 +1,417 @@
+"""The flight state machine: operator requests, failsafes and the vehicle's own mode (issue 6 §3).
+
+Deterministic and free of I/O: each loop iteration the flight application hands it an
+:class:`Observations` value; it returns what to command (:class:`CommandMode`) and the link actions
+to run (mode changes, arming, take-off). Action results come back through :meth:`on_result`.
+
+Safety rules, in order of precedence:
+1. The RC pilot's mode change always wins: a mode we did not ask for stops commanding at once.
+2. Link lost or telemetry stale: stop commanding / hand over to the fallback mode.
+3. Video or flow lost: hold level at hover thrust up to ``failsafe.hold_s``, then the fallback mode.
+4. Clearance below d_min or the Lyapunov function rising: climb (or abort), then resume.
+"""
+
+from __future__ import annotations
+
+import enum
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+from groundstation.app.fsm import AIRBORNE, FlightState, Fsm
+from groundstation.app.requests import Request, RequestKind, RequestResult
+from groundstation.app.validation import check_gains, check_setpoints
+from groundstation.config import Config
+from groundstation.config.flight import ClearanceAction, FallbackMode, TakeoffMethod
+from groundstation.core.safety import FailsafeKind, LyapunovMonitor, SafetyInputs, SafetyLimits, detect_failsafes
+from groundstation.core.types import FlightMode, VehicleStatus
+
+
+class CommandMode(enum.Enum):
+    NONE = "none"
+    HOLD_LEVEL = "hold_level"
+    """level, hover thrust, horizontal and vertical velocity to zero"""
+    CLIMB = "climb"
+    """level-ish climb at the failsafe climb rate, keeping the forward speed"""
+    RAMP = "ramp"
+    """thrust-ramp take-off: climb at the take-off climb rate"""
+    FOLLOW = "follow"
+    """law (11)"""
+
+
+class ActionKind(enum.Enum):
+    SET_MODE = "set_mode"
+    ARM = "arm"
+    DISARM = "disarm"
+    TAKEOFF = "takeoff"
+
+
+@dataclass(frozen=True)
+class Action:
+    kind: ActionKind
+    mode: FlightMode | None = None
+    value: float = 0.0
+    force: bool = False
+    reason: str = ""
+
+
+@dataclass(frozen=True)
+class Observations:
+    t_s: float
+    status: VehicleStatus | None
+    heartbeat_age_s: float
+    telemetry_age_s: float
+    frame_age_s: float
+    valid_flow_age_s: float
+    height_m: float | None
+    """height above the arming point (positive up), None when unknown"""
+    clearance_m: float | None
+    lyapunov: float | None
+    """L of eq. (15) from the estimate (None when not estimated)"""
+    preflight_ok: bool
+    distance_m: float = 0.0
+    """distance flown since engaging"""
+
+
+@dataclass(frozen=True)
+class FailsafeEvent:
+    t_s: float
+    kind: FailsafeKind
+    action: str
+    reason: str
+
+
+@dataclass
+class _Pending:
+    action: Action
+    t_s: float
+
+
+@dataclass
+class Supervisor:
+    cfg: Config
+    fsm: Fsm
+    emit: Callable[[Action], None]
+    """runs a link action (possibly on a worker thread); results come back via on_result"""
+    kp: float = 0.0
+    kd: float = 0.0
+    omega_star: float = 0.0
+    v_star_mps: float = 0.0
+    failsafes: list[FailsafeEvent] = field(default_factory=list)
+    prearm_reasons: tuple[str, ...] = ()
+    expected_mode: FlightMode | None = None
+    pending: list[_Pending] = field(default_factory=list)
+    engaged_at_s: float | None = None
+    lyap: LyapunovMonitor | None = None
+    _hold_since: float | None = None
+    _climb_since: float | None = None
+    _arm_deadline: float | None = None
+    _arm_next_try: float = 0.0
+    _land_after_link: bool = False
+    _pilot: bool = False
+    _mode_confirmed: bool = False
+    _mode_requested_s: float = 0.0
+    _takeoff_height: float = 0.0
+    _preflight_bad_since: float | None = None
+
+    def __post_init__(self) -> None:
+        c = self.cfg.control
+        self.kp, self.kd = c.kp, c.kd
+        self.omega_star, self.v_star_mps = c.omega_star, c.v_star_mps
+
+    # --- requests ---------------------------------------------------------------------------------
+
+    def request(self, req: Request, obs: Observations) -> RequestResult:
+        s = self.fsm.state
+        k = req.kind
+        if k in (RequestKind.ABORT, RequestKind.LAND):
+            if s in AIRBORNE or (obs.status is not None and obs.status.armed and s is not FlightState.ARMED):
+                self._fallback(obs.t_s, FallbackMode.LAND, f"operator {k.value}", FlightState.LANDING)
+                return RequestResult(True, "landing")
+            if s is FlightState.ARMED:
+                self._do(obs.t_s, Action(ActionKind.DISARM, reason=f"operator {k.value} on the ground"))
+                return RequestResult(True, "disarming (on the ground)")
+            return RequestResult(False, f"nothing to abort in state {s.value}")
+        if k is RequestKind.ARM:
+            if s is not FlightState.READY:
+                why = "pre-flight checks have not passed" if s is FlightState.CONNECTED else f"state is {s.value}"
+                return RequestResult(False, f"cannot arm: {why}")
+            self._arm_deadline = obs.t_s + self.cfg.flight.arm_timeout_s
+            self._arm_next_try = obs.t_s
+            mode = (FlightMode.GUIDED if self.cfg.flight.takeoff_method is TakeoffMethod.GUIDED
+                    else FlightMode.GUIDED_NOGPS)
+            self._set_mode(obs.t_s, mode, "arming")
+            return RequestResult(True, "arming (retrying while the vehicle reports pre-arm failures)")
+        if k is RequestKind.DISARM:
+            airborne = s in AIRBORNE and not (obs.height_m is not None and obs.height_m < 0.15)
+            if airborne and not req.override:
+                return RequestResult(False, "vehicle is airborne: land first (or force)")
+            self._do(obs.t_s, Action(ActionKind.DISARM, force=req.override, reason="operator disarm"))
+            return RequestResult(True, "disarming")
+        if k is RequestKind.TAKEOFF:
+            if s is not FlightState.ARMED:
+                return RequestResult(False, f"cannot take off in state {s.value} (arm first)")
+            h = float(req.values.get("height_m", self.cfg.flight.takeoff_height_m))
+            if not 0.2 <= h <= 50.0:
+                return RequestResult(False, f"take-off height {h} m outside [0.2, 50] m")
+            self._takeoff_height = h
+            if self.cfg.flight.takeoff_method is TakeoffMethod.GUIDED:
+                self._do(obs.t_s, Action(ActionKind.TAKEOFF, value=h, reason="operator take-off"))
+            self.fsm.go(obs.t_s, FlightState.TAKEOFF, f"take-off to {h:.2f} m ({self.cfg.flight.takeoff_method.value})")
+            return RequestResult(True, f"taking off to {h:.2f} m")
+        if k is RequestKind.ENGAGE:
+            if s is not FlightState.HOVER:
+                return RequestResult(False, f"cannot engage in state {s.value} (take off first)")
+            why = check_gains(self.kp, self.kd, self.cfg.control, self.cfg.window, req.override)
+            if why:
+                return RequestResult(False, f"engage refused: {why}")
+            self._engage(obs.t_s, "operator engage" + (" (override of region (23))" if req.override else ""))
+            return RequestResult(True, "terrain following")
+        if k is RequestKind.DISENGAGE:
+            if s not in (FlightState.FOLLOWING, FlightState.CLIMB, FlightState.HOLD):
+                return RequestResult(False, f"not following (state {s.value})")
+            self.engaged_at_s = None
+            self.fsm.go(obs.t_s, FlightState.HOVER, "operator disengage: holding level")
+            return RequestResult(True, "holding")
+        if k is RequestKind.SET_GAINS:
+            kp = float(req.values.get("kp", self.kp))
+            kd = float(req.values.get("kd", self.kd))
+            why = check_gains(kp, kd, self.cfg.control, self.cfg.window, req.override)
+            if why:
+                return RequestResult(False, why)
+            self.kp, self.kd = kp, kd
+            self._reset_lyapunov(obs.t_s)
+            return RequestResult(True, f"kP = {kp:g}, kD = {kd:g}")
+        if k is RequestKind.SET_SETPOINTS:
+            w = float(req.values.get("omega_star", self.omega_star))
+            v = float(req.values.get("v_star_mps", self.v_star_mps))
+            why = check_setpoints(w, v)
+            if why:
+                return RequestResult(False, why)
+            self.omega_star, self.v_star_mps = w, v
+            self._reset_lyapunov(obs.t_s)
+            return RequestResult(True, f"ω* = {w:g} 1/s, v* = {v:g} m/s (d* = {v / w:.2f} m)")
+        return RequestResult(False, f"unknown request {k}")
+
+    # --- the periodic step ------------------------------------------------------------------------
+
+    def step(self, obs: Observations) -> CommandMode:
+        t = obs.t_s
+        s = self.fsm.state
+        st = obs.status
+        fs = self.cfg.failsafe
+        link_up = obs.heartbeat_age_s <= fs.link_lost_s and st is not None
+
+        if s is FlightState.DISCONNECTED:
+            if link_up:
+                self.fsm.go(t, FlightState.CONNECTED, "autopilot heartbeat received")
+            return CommandMode.NONE
+        if not link_up:
+            if s in AIRBORNE or (s is FlightState.ABORTED and not self._land_after_link and not self._pilot):
+                # whatever we last sent may not have arrived: the vehicle's own GUID_TIMEOUT hold
+                # is in charge until the link returns, then LAND
+                self._failsafe(t, FailsafeKind.LINK_LOST, "stop commanding; LAND when the link returns",
+                               f"no heartbeat for {obs.heartbeat_age_s:.1f} s")
+                self._land_after_link = True
+                self.fsm.go(t, FlightState.ABORTED, "link lost")
+            elif s in (FlightState.CONNECTED, FlightState.READY):
+                self.fsm.go(t, FlightState.DISCONNECTED, "link lost")
+            return CommandMode.NONE
+        assert st is not None
+        if self._land_after_link:
+            self._land_after_link = False
+            self._fallback(t, FallbackMode.LAND, "link back after a loss", FlightState.LANDING)
+            return CommandMode.NONE
+
+        # the pilot's switch always wins
+        if self._pilot_override(st, t) and s in AIRBORNE | {FlightState.ARMED}:
+            self._pilot = True
+            self._failsafe(t, FailsafeKind.PILOT_OVERRIDE, "stop commanding",
+                           f"vehicle switched to {st.mode.value}, expected {self.expected_mode.value if self.expected_mode else '-'}")
+            self.expected_mode = None
+            self.engaged_at_s = None
+            self.fsm.go(t, FlightState.ABORTED, f"pilot took over ({st.mode.value})")
+            return CommandMode.NONE
+
+        if not st.armed and s in AIRBORNE | {FlightState.ARMED, FlightState.ABORTED}:
+            self.engaged_at_s = None
+            self.fsm.go(t, FlightState.DISARMED, "vehicle disarmed" + (" after landing" if s is FlightState.LANDING else ""))
+            return CommandMode.NONE
+
+        if s is FlightState.CONNECTED:
+            if obs.preflight_ok:
+                self.fsm.go(t, FlightState.READY, "pre-flight checks passed")
+            return CommandMode.NONE
+        if s is FlightState.READY:
+            self._preflight_bad_since = None if obs.preflight_ok else (self._preflight_bad_since or t)
+            if not obs.preflight_ok and t - (self._preflight_bad_since or t) >= 3.0:
+                # sustained, not a momentary dip in a measured rate
+                self.fsm.go(t, FlightState.CONNECTED, "pre-flight checks no longer pass")
+            elif st.armed:
+                self._arm_deadline = None
+                self.fsm.go(t, FlightState.ARMED, "vehicle armed")
+            elif self._arm_deadline is not None:
+                if t > self._arm_deadline:
+                    self._arm_deadline = None
+                    reasons = "; ".join(self.prearm_reasons[-3:]) or "no reason given"
+                    self._failsafe(t, FailsafeKind.VEHICLE_DISARMED, "gave up arming", reasons)
+                elif t >= self._arm_next_try and not self._has_pending(ActionKind.ARM):
+                    self._arm_next_try = t + self.cfg.flight.arm_retry_s
+                    self._do(t, Action(ActionKind.ARM, reason="arm"))
+            return CommandMode.NONE
+        if s is FlightState.DISARMED:
+            if obs.preflight_ok and not self._pilot:
+                self.fsm.go(t, FlightState.READY, "disarmed; pre-flight checks pass")
+            return CommandMode.NONE
+        if s is FlightState.ARMED:
+            return CommandMode.NONE
+        if s is FlightState.ABORTED or s is FlightState.LANDING:
+            return CommandMode.NONE
+
+        # airborne and commanding: failsafes
+        if s is FlightState.TAKEOFF:
+            return self._takeoff(obs)
+        found = dict(detect_failsafes(self._safety_inputs(obs), self._limits()))
+        if FailsafeKind.TELEMETRY_STALE in found:
+            self._failsafe(t, FailsafeKind.TELEMETRY_STALE, self._fallback_name(), found[FailsafeKind.TELEMETRY_STALE])
+            self._fallback(t, fs.fallback_mode, "telemetry stale")
+            return CommandMode.NONE
+        video = found.get(FailsafeKind.VIDEO_STALE) or found.get(FailsafeKind.FLOW_QUALITY)
+        if s is FlightState.FOLLOWING:
+            if video:
+                kind = FailsafeKind.VIDEO_STALE if FailsafeKind.VIDEO_STALE in found else FailsafeKind.FLOW_QUALITY
+                self._failsafe(t, kind, f"hold level {fs.hold_s:g} s, then {self._fallback_name()}", video)
+                self.fsm.go(t, FlightState.HOLD, video)
+                return CommandMode.HOLD_LEVEL
+            danger = found.get(FailsafeKind.CLEARANCE_LOW) or found.get(FailsafeKind.LYAPUNOV_RISING)
+            if danger:
+                kind = FailsafeKind.CLEARANCE_LOW if FailsafeKind.CLEARANCE_LOW in found else FailsafeKind.LYAPUNOV_RISING
+                if fs.clearance_action is ClearanceAction.CLIMB:
+                    self._failsafe(t, kind, f"climb at {fs.climb_rate_mps:g} m/s", danger)
+                    self._climb_since = t
+                    self.fsm.go(t, FlightState.CLIMB, danger)
+                    return CommandMode.CLIMB
+                self._failsafe(t, kind, self._fallback_name(), danger)
+                self._fallback(t, fs.fallback_mode, danger)
+                return CommandMode.NONE
+            self._track_lyapunov(obs)
+            return CommandMode.FOLLOW
+        if s is FlightState.HOLD:
+            if not video:
+                self.fsm.go(t, FlightState.FOLLOWING if self.engaged_at_s is not None else FlightState.HOVER,
+                            "flow back")
+                return CommandMode.FOLLOW if self.engaged_at_s is not None else CommandMode.HOLD_LEVEL
+            if self.fsm.time_in_state(t) >= fs.hold_s:
+                self._fallback(t, fs.fallback_mode, f"video/flow not back after {fs.hold_s:g} s")
+                return CommandMode.NONE
+            return CommandMode.HOLD_LEVEL
+        if s is FlightState.CLIMB:
+            if video:
+                self.fsm.go(t, FlightState.HOLD, video)
+                return CommandMode.HOLD_LEVEL
+            clear = obs.clearance_m is not None and obs.clearance_m >= 1.5 * fs.d_min_m
+            if clear and self.fsm.time_in_state(t) >= 1.0:
+                self._reset_lyapunov(t)
+                self.fsm.go(t, FlightState.FOLLOWING, "clearance recovered")
+                return CommandMode.FOLLOW
+            if self.fsm.time_in_state(t) > 6.0:
+                self._fallback(t, fs.fallback_mode, "climb did not recover the clearance")
+                return CommandMode.NONE
+            return CommandMode.CLIMB
+        if s is FlightState.HOVER:
+            # after a GUIDED take-off the vehicle holds itself; otherwise our level hold
+            return CommandMode.NONE if self.expected_mode is FlightMode.GUIDED else CommandMode.HOLD_LEVEL
+        return CommandMode.NONE
+
+    # --- results of link actions ------------------------------------------------------------------
+
+    def on_result(self, t_s: float, action: Action, accepted: bool, reasons: tuple[str, ...]) -> None:
+        self.pending = [p for p in self.pending if p.action is not action]
+        if action.kind is ActionKind.ARM and not accepted:
+            self.prearm_reasons = tuple(reasons) or ("arming refused",)
+        if action.kind is ActionKind.ARM and accepted:
+            self.prearm_reasons = ()
+        if action.kind is ActionKind.SET_MODE and not accepted and action.mode is self.expected_mode:
+            self.expected_mode = None
+            self.fsm.go(t_s, FlightState.ABORTED, f"vehicle refused mode {action.mode.value if action.mode else ''}")
+        if action.kind is ActionKind.TAKEOFF and not accepted:
+            self._fallback(t_s, FallbackMode.LAND, "take-off refused: " + "; ".join(reasons))
+
+    # --- helpers ----------------------------------------------------------------------------------
+
+    def _takeoff(self, obs: Observations) -> CommandMode:
+        t = obs.t_s
+        h = self._takeoff_height or self.cfg.flight.takeoff_height_m
+        if obs.height_m is not None and obs.height_m >= 0.95 * h:
+            self.fsm.go(t, FlightState.HOVER, f"reached {obs.height_m:.2f} m")
+            return CommandMode.NONE if self.expected_mode is FlightMode.GUIDED else CommandMode.HOLD_LEVEL
+        if self.fsm.time_in_state(t) > self.cfg.flight.takeoff_timeout_s:
+            self._fallback(t, FallbackMode.LAND, "take-off timed out")
+            return CommandMode.NONE
+        return CommandMode.RAMP if self.cfg.flight.takeoff_method is TakeoffMethod.THRUST_RAMP else CommandMode.NONE
+
+    def _engage(self, t: float, reason: str) -> None:
+        self.engaged_at_s = t
+        self._reset_lyapunov(t)
+        self._set_mode(t, FlightMode.GUIDED_NOGPS, "terrain following")
+        self.fsm.go(t, FlightState.FOLLOWING, reason)
+
+    def _reset_lyapunov(self, t: float) -> None:
+        scale = max(self.kp * abs(self.v_star_mps), 1e-9)
+        self.lyap = LyapunovMonitor(t, self.cfg.failsafe.lyapunov_grace_s, scale)
+
+    def _track_lyapunov(self, obs: Observations) -> None:
+        if self.lyap is not None and obs.lyapunov is not None:
+            self.lyap, _ = self.lyap.update(obs.t_s, obs.lyapunov)
+
+    def _safety_inputs(self, obs: Observations) -> SafetyInputs:
+        excess = None
+        if self.fsm.state is FlightState.FOLLOWING and self.lyap is not None and obs.lyapunov is not None:
+            _, excess = self.lyap.update(obs.t_s, obs.lyapunov)
+        return SafetyInputs(obs.t_s, obs.frame_age_s, obs.valid_flow_age_s, obs.telemetry_age_s,
+                            obs.heartbeat_age_s,
+                            obs.clearance_m if self.fsm.state is FlightState.FOLLOWING else None, excess)
+
+    def _limits(self) -> SafetyLimits:
+        f = self.cfg.failsafe
+        return SafetyLimits(f.video_stale_s, f.telemetry_stale_s, f.link_lost_s, f.d_min_m, f.lyapunov_rise_tol)
+
+    def _pilot_override(self, st: VehicleStatus, t: float) -> bool:
+        """A mode we did not ask for, once our own last mode change has shown in the heartbeat."""
+        if self.expected_mode is None:
+            return False
+        if st.mode is self.expected_mode:
+            self._mode_confirmed = True
+            return False
+        if not self._mode_confirmed:
+            # our change is still on its way (ACK, then the next heartbeat): not the pilot yet
+            if t - self._mode_requested_s > 3.0 and not self._has_pending(ActionKind.SET_MODE):
+                return True
+            return False
+        return True
+
+    def _has_pending(self, kind: ActionKind) -> bool:
+        return any(p.action.kind is kind for p in self.pending)
+
+    def _do(self, t: float, action: Action) -> None:
+        self.pending.append(_Pending(action, t))
+        self.emit(action)
+
+    def _set_mode(self, t: float, mode: FlightMode, reason: str) -> None:
+        self.expected_mode = mode
+        self._mode_confirmed = False
+        self._mode_requested_s = t
+        self._do(t, Action(ActionKind.SET_MODE, mode=mode, reason=reason))
+
+    def _fallback_name(self) -> str:
+        return self.cfg.failsafe.fallback_mode.value.upper()
+
+    def _fallback(self, t: float, mode: FallbackMode, reason: str,
+                  state: FlightState | None = None) -> None:
+        self.engaged_at_s = None
+        fm = FlightMode.LAND if mode is FallbackMode.LAND else FlightMode.ALT_HOLD
+        self._set_mode(t, fm, reason)
+        target = state or (FlightState.LANDING if fm is FlightMode.LAND else FlightState.ABORTED)
+        self.fsm.go(t, target, f"{reason}: vehicle to {fm.value}")
+
+    def _failsafe(self, t: float, kind: FailsafeKind, action: str, reason: str) -> None:
+        self.failsafes.append(FailsafeEvent(t, kind, action, reason))

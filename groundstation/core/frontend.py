@@ -1,0 +1,418 @@
+"""Vision front-end: pyramidal LK on the spherical observation windows -> FlowMeasurement (pure).
+
+For each new frame (time of capture passed in) and the previous one:
+
+1. N points uniform in area on the cap of half-angle theta0 around each window axis (by default the
+   inertial vertical seen in the body frame at the first capture, ``eta = R(t0)ᵀ e3``; more axes
+   tilted towards the course for the slope), projected through the calibrated camera;
+2. their positions in the second frame predicted from the exact relative rotation between the two
+   capture times (interpolated attitude history) plus the previous translational flow, and tracked
+   with ``cv2.calcOpticalFlowPyrLK`` started there (``OPTFLOW_USE_INITIAL_FLOW``);
+3. a forward-backward check: each tracked point is tracked back from the inverse prediction and
+   kept when it returns within ``fb_max_px`` of where it started;
+4. conversion to the sphere and de-rotation by the relative rotation (``derotate_discrete``: both
+   observations in the mid-rotation body frame, no Omega×p linearisation);
+5. per window the robust point-wise fit of eq. (7) (``fit_translational_flow``, unbiased on partial
+   windows) and the paper's window average (eq. 10 with the moments summed over the same points),
+   with the gain tensor that makes the estimate exact for any true normal
+   (:mod:`groundstation.core.measurement`); over all windows the full planar flow matrix
+   M = V nᵀ (the estimator's measurement: it holds the slope independently of the vertical
+   velocity); with the velocity known, the plane fit n = eta/d.
+
+The number of pyramid levels adapts to the prediction error of the previous pair (a good
+gyro prediction needs few levels), with a retry at full depth when tracking collapses.
+No clock reads: time comes in with each frame.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import cv2
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from groundstation.core.camera import CameraModel, pixel_to_sphere, sphere_to_pixel
+from groundstation.core.flow import derotate_discrete
+from groundstation.core.frames import (
+    E3,
+    frame_from_normal_and_heading,
+    normalize,
+    rot_z_to,
+    so3_log,
+)
+from groundstation.core.history import AttitudeHistory
+from groundstation.core.measurement import (
+    FlowEstimator,
+    FlowMeasurement,
+    FrontEndStatus,
+    WindowFlow,
+)
+from groundstation.core.pointfit import (
+    fit_flow_matrix,
+    fit_plane_normal_fast,
+    fit_translational_flow_fast,
+    kabsch,
+    rotate_matrix_cov,
+    sym_sum,
+    translational_flow,
+    window_gains,
+)
+from groundstation.core.window import cap_points_local
+
+Arr = NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class FrontEndParams:
+    theta0_rad: float = float(np.radians(20.0))
+    """window half-angle (paper: 20°)"""
+    n_points: int = 384
+    """points per window (paper: 384)"""
+    extra_zenith_rad: tuple[float, ...] = ()
+    """extra windows: their axes tilted from the main axis towards the course by these angles"""
+    estimator: FlowEstimator = FlowEstimator.LSQ
+    fit_weighting: str = "eq10"
+    """LSQ point weights: "eq10" (1/<p, eta>, the fit then reads the paper's ŵ of eq. 18-19 off the
+    normal) or "uniform" (see core.flow.fit_translational_flow)"""
+    lk_win_px: int = 21
+    lk_levels: int = 3
+    """largest pyramid level used"""
+    adaptive_levels: bool = True
+    """use only the levels the prediction error needs (retry at full depth when tracking fails)"""
+    lk_iterations: int = 30
+    lk_epsilon_px: float = 0.01
+    lk_min_eig: float = 1e-4
+    fb_check: bool = True
+    fb_max_px: float = 0.5
+    border_px: float = 2.0
+    """points closer than this to the image border are not tracked"""
+    predict_translation: bool = True
+    """add the previous pair's translational flow to the gyro prediction"""
+    predict_rotation: bool = True
+    """start LK from the rotated positions (False: plain LK from the same pixels, for comparison)"""
+    min_points: int = 24
+    """fewest inliers for a window result"""
+    fit_matrix: bool = True
+    """also fit the full planar flow matrix M = V nᵀ over all inliers (the estimator's
+    measurement)"""
+    min_coverage: float = 0.05
+    max_dt_s: float = 0.25
+    """frames further apart than this are not paired"""
+    huber_k: float = 1.5
+    reject_k: float = 4.0
+    irls_iterations: int = 3
+
+    def __post_init__(self) -> None:
+        if not 0.0 < self.theta0_rad <= np.pi / 2:
+            raise ValueError("theta0_rad must be in (0, pi/2]")
+        if self.fit_weighting not in ("eq10", "uniform"):
+            raise ValueError(
+                f"fit_weighting must be 'eq10' or 'uniform', got {self.fit_weighting!r}")
+        if self.n_points < 8 or self.lk_win_px < 5 or not 0 <= self.lk_levels <= 6:
+            raise ValueError("n_points >= 8, lk_win_px >= 5 and lk_levels in [0, 6] required")
+
+
+@dataclass
+class FrontEndStats:
+    frames: int = 0
+    measurements: int = 0
+    by_status: dict[str, int] = field(default_factory=dict)
+    retries: int = 0
+    """forward passes redone at full pyramid depth"""
+    last_levels: int = 0
+    last_prediction_error_px: float = float("nan")
+    """90th percentile of |tracked - predicted| of the last pair"""
+
+
+@dataclass(frozen=True, eq=False)
+class _Frame:
+    image: NDArray[np.uint8]
+    t_s: float
+    seq: int
+
+
+def _as_grey(image: NDArray[np.uint8]) -> NDArray[np.uint8] | None:
+    a = np.asarray(image)
+    if a.dtype != np.uint8 or a.size == 0:
+        return None
+    if a.ndim == 3 and a.shape[2] == 3:
+        return np.asarray(cv2.cvtColor(a, cv2.COLOR_BGR2GRAY), dtype=np.uint8)
+    if a.ndim == 3 and a.shape[2] == 1:
+        a = a[:, :, 0]
+    if a.ndim != 2:
+        return None
+    return np.ascontiguousarray(a)
+
+
+class FlowFrontEnd:
+    """Turns consecutive frames into :class:`FlowMeasurement` values; keeps the previous frame.
+
+    ``camera`` is the calibrated model of the image size that :meth:`process` receives.
+    """
+
+    def __init__(self, params: FrontEndParams, camera: CameraModel) -> None:
+        self.params = params
+        self.camera = camera
+        self._cap = cap_points_local(params.n_points, params.theta0_rad)
+        self._prev: _Frame | None = None
+        self._x_prev_ned: tuple[float, Arr, Arr] | None = None
+        """(t, w_ned, axis_ned) of the last measurement's main window, for the prediction"""
+        self._levels = params.lk_levels
+        self.status = FrontEndStatus.FIRST_FRAME
+        self.stats = FrontEndStats()
+        p = params
+        self._criteria = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, p.lk_iterations,
+                          p.lk_epsilon_px)
+
+    def reset(self) -> None:
+        self._prev = None
+        self._x_prev_ned = None
+        self._levels = self.params.lk_levels
+
+    def _set(self, status: FrontEndStatus) -> None:
+        self.status = status
+        self.stats.by_status[status.value] = self.stats.by_status.get(status.value, 0) + 1
+
+    # --- public -----------------------------------------------------------------------------------
+
+    def process(self, image: NDArray[np.uint8], t_capture_s: float, history: AttitudeHistory, *,
+                v_ned: ArrayLike | None = None, window_axis_ned: ArrayLike | None = None,
+                course_ned: ArrayLike | None = None, seq: int = -1) -> FlowMeasurement | None:
+        """The flow between the previous frame and this one, or None (see :attr:`status`).
+
+        ``t_capture_s``: capture time on the ground clock (arrival - video latency).
+        ``history``: attitude and body rate at any recent time.
+        ``v_ned``: the velocity at the mid-time, when known (enables the plane fit n = eta/d).
+        ``window_axis_ned``: the main window's axis (default e3: the inertial vertical; pass the
+        estimated terrain normal to centre the window on it).
+        ``course_ned``: direction towards which extra windows tilt (default the heading).
+        """
+        self.stats.frames += 1
+        grey = _as_grey(image)
+        cam = self.camera
+        if grey is None or grey.shape != (cam.height_px, cam.width_px):
+            self._set(FrontEndStatus.BAD_IMAGE)
+            return None
+        t1 = float(t_capture_s)
+        prev, self._prev = self._prev, _Frame(grey, t1, seq)
+        if prev is None:
+            self._set(FrontEndStatus.FIRST_FRAME)
+            return None
+        dt = t1 - prev.t_s
+        if not 0.0 < dt <= self.params.max_dt_s:
+            self._x_prev_ned = None
+            self._set(FrontEndStatus.GAP)
+            return None
+        R0 = history.R_ned_frd(prev.t_s)
+        R1 = history.R_ned_frd(t1)
+        if R0 is None or R1 is None:
+            self._set(FrontEndStatus.NO_ATTITUDE)
+            return None
+        meas = self._measure(prev, self._prev, R0, R1, v_ned, window_axis_ned, course_ned)
+        if meas is not None:
+            self.stats.measurements += 1
+            self._x_prev_ned = (meas.t_meas_s, meas.w_ned, meas.direction_ned)
+        return meas
+
+    # --- internals
+    # ---------------------------------------------------------------------------------
+
+    def _axes(self, R0: Arr, axis_ned: ArrayLike | None, course_ned: ArrayLike | None) -> list[Arr]:
+        main = E3.copy() if axis_ned is None else normalize(axis_ned)
+        axes = [main]
+        if self.params.extra_zenith_rad:
+            c = R0[:, 0] if course_ned is None else np.asarray(course_ned, dtype=float)
+            c = c - (c @ main) * main
+            nc = float(np.linalg.norm(c))
+            c = c / nc if nc > 1e-9 else rot_z_to(main)[:, 0]
+            for z in self.params.extra_zenith_rad:
+                axes.append(np.cos(z) * main + np.sin(z) * c)
+        return axes
+
+    def _inside(self, uv: Arr, vis: NDArray[np.bool_]) -> NDArray[np.bool_]:
+        b = self.params.border_px
+        cam = self.camera
+        with np.errstate(invalid="ignore"):
+            return vis & (uv[:, 0] >= b - 0.5) & (uv[:, 0] <= cam.width_px - 0.5 - b) & (
+                uv[:, 1] >= b - 0.5) & (uv[:, 1] <= cam.height_px - 0.5 - b)
+
+    def _lk(self, img0: NDArray[np.uint8], img1: NDArray[np.uint8], uv0: Arr, guess: Arr,
+            levels: int) -> tuple[Arr, NDArray[np.bool_]]:
+        p = self.params
+        nxt, st, _ = cv2.calcOpticalFlowPyrLK(
+            img0, img1, uv0.astype(np.float32), guess.astype(np.float32).copy(),
+            winSize=(p.lk_win_px, p.lk_win_px), maxLevel=levels, criteria=self._criteria,
+            flags=cv2.OPTFLOW_USE_INITIAL_FLOW, minEigThreshold=p.lk_min_eig)
+        return nxt.astype(np.float64), st.ravel().astype(bool)
+
+    def _levels_for(self, err_px: float) -> int:
+        """Pyramid levels for a prediction error: LK at level L converges for ~win/4 * 2^L px."""
+        p = self.params
+        if not p.adaptive_levels:
+            return p.lk_levels
+        basin = p.lk_win_px / 4.0
+        if not np.isfinite(err_px):
+            return p.lk_levels
+        need = int(np.ceil(np.log2(max(err_px, 1e-3) * 1.5 / basin))) if err_px * 1.5 > basin else 0
+        return int(np.clip(need, 0, p.lk_levels))
+
+    def _measure(self, f0: _Frame, f1: _Frame, R0: Arr, R1: Arr, v_ned: ArrayLike | None,
+                 axis_ned: ArrayLike | None,
+                 course_ned: ArrayLike | None) -> FlowMeasurement | None:
+        p = self.params
+        cam = self.camera
+        dt = f1.t_s - f0.t_s
+        R01 = R0.T @ R1  # R_b0_b1
+        axes = self._axes(R0, axis_ned, course_ned)
+        # 1. cap points around each axis, in the body frame at t0
+        P0_list, uv0_list, win_id, n_vis = [], [], [], []
+        for k, a in enumerate(axes):
+            P = self._cap @ rot_z_to(R0.T @ a).T
+            uv, vis = sphere_to_pixel(P, cam)
+            vis = self._inside(uv, vis)
+            n_vis.append(int(vis.sum()))
+            P0_list.append(P[vis])
+            uv0_list.append(uv[vis])
+            win_id.append(np.full(int(vis.sum()), k))
+        if n_vis[0] < max(p.min_points, p.min_coverage * p.n_points):
+            self._set(FrontEndStatus.WINDOW_OUTSIDE)
+            return None
+        P0 = np.vstack(P0_list)
+        uv0 = np.vstack(uv0_list)
+        wid = np.concatenate(win_id)
+        # 2. prediction: exact rotation plus the previous translational flow
+        trans_b0 = np.zeros_like(P0)
+        if p.predict_translation and self._x_prev_ned is not None:
+            t_prev, w_prev_ned, axis_prev_ned = self._x_prev_ned
+            if f0.t_s - t_prev <= 2.0 * p.max_dt_s:
+                trans_b0 = translational_flow(P0, R0.T @ axis_prev_ned, R0.T @ w_prev_ned) * dt
+        Q1 = P0 + trans_b0
+        Q1 /= np.linalg.norm(Q1, axis=1, keepdims=True)
+        R_pred = R01 if p.predict_rotation else np.eye(3)
+        uv1_pred, vis1 = sphere_to_pixel(Q1 @ R_pred, cam)  # rows: R_b1_b0 q = q @ R01
+        ok = self._inside(uv1_pred, vis1)
+        levels = self._levels_for(self.stats.last_prediction_error_px)
+        uv1 = np.full_like(uv0, np.nan)
+        st = np.zeros(len(uv0), dtype=bool)
+        if ok.any():
+            uv1[ok], st[ok] = self._lk(f0.image, f1.image, uv0[ok], uv1_pred[ok], levels)
+        if ok.any() and levels < p.lk_levels and st[ok].mean() < 0.5:
+            self.stats.retries += 1
+            levels = p.lk_levels
+            uv1[ok], st[ok] = self._lk(f0.image, f1.image, uv0[ok], uv1_pred[ok], levels)
+        lk_failed = int((ok & ~st).sum())
+        good = ok & st & self._inside(uv1, np.asarray(np.isfinite(uv1).all(axis=1), dtype=bool))
+        if good.any():
+            d = uv1[good] - uv1_pred[good]
+            e = np.sqrt(np.einsum("ij,ij->i", d, d))
+            k = int(0.9 * (len(e) - 1))
+            self.stats.last_prediction_error_px = float(np.partition(e, k)[k])
+        self.stats.last_levels = levels
+        # 3. forward-backward check from the inverse prediction
+        P1 = np.full_like(P0, np.nan)
+        if good.any():
+            P1[good] = pixel_to_sphere(uv1[good], cam)
+        fb_rejected = 0
+        if p.fb_check and good.any():
+            idx = np.flatnonzero(good)
+            back = P1[idx] @ R_pred.T - trans_b0[idx]  # rows: R_b0_b1 p1, minus the translation
+            back /= np.linalg.norm(back, axis=1, keepdims=True)
+            uvb_pred, visb = sphere_to_pixel(back, cam)
+            okb = self._inside(uvb_pred, visb)
+            back_levels = self._levels_for(self.stats.last_prediction_error_px)
+            uvb = np.full((len(idx), 2), np.nan)
+            stb = np.zeros(len(idx), dtype=bool)
+            if okb.any():
+                uvb[okb], stb[okb] = self._lk(f1.image, f0.image, uv1[idx[okb]], uvb_pred[okb],
+                                              back_levels)
+            with np.errstate(invalid="ignore"):
+                fb_ok = okb & stb & (np.linalg.norm(uvb - uv0[idx], axis=1) <= p.fb_max_px)
+            fb_rejected = int((~fb_ok).sum())
+            good[idx[~fb_ok]] = False
+        # 4. de-rotation into the mid-rotation frame
+        gi = np.flatnonzero(good)
+        if len(gi) < p.min_points:
+            self._set(FrontEndStatus.TOO_FEW_POINTS)
+            return None
+        Pm, Fm, Rm = derotate_discrete(P0[gi], P1[gi], R0, R1, dt)
+        omega_img = so3_log(kabsch(P1[gi], P0[gi])) / dt
+        omega_hist = so3_log(R01) / dt
+        # 5. fits per window
+        windows: list[WindowFlow] = []
+        inl_all = np.zeros(len(gi), dtype=bool)
+        for k, a in enumerate(axes):
+            sel = np.flatnonzero(wid[gi] == k)
+            wf = self._fit_window(k, a, Pm[sel], Fm[sel], Rm, course_ned, R0, n_vis[k], len(sel))
+            if wf is None:
+                if k == 0:
+                    self._set(FrontEndStatus.TOO_FEW_POINTS)
+                    return None
+                continue
+            window, inl = wf
+            windows.append(window)
+            inl_all[sel[inl]] = True
+        M_ned = M_cov = None
+        if p.fit_matrix and inl_all.sum() >= max(p.min_points, 16):
+            sel = np.flatnonzero(inl_all)
+            # the window fits already removed the outliers: one re-weighting is enough here
+            mf = fit_flow_matrix(Pm[sel], Fm[sel], huber_k=p.huber_k, reject_k=p.reject_k,
+                                 iterations=2)
+            if mf.n_used >= 16 and np.all(np.isfinite(mf.M)):
+                M_ned = Rm @ mf.M @ Rm.T
+                M_cov = rotate_matrix_cov(Rm, mf.cov)
+        n_fit = n_cov = v_used = None
+        if v_ned is not None:
+            v_used = np.asarray(v_ned, dtype=float)
+            sel = np.flatnonzero(inl_all)
+            nf = fit_plane_normal_fast(Pm[sel], Fm[sel], Rm.T @ v_used, huber_k=p.huber_k,
+                                       reject_k=p.reject_k, iterations=p.irls_iterations)
+            if np.all(np.isfinite(nf.x)):
+                n_fit, n_cov = Rm @ nf.x, Rm @ nf.cov @ Rm.T
+        self._set(FrontEndStatus.OK)
+        return FlowMeasurement(
+            t_meas_s=0.5 * (f0.t_s + f1.t_s), t0_s=f0.t_s, t1_s=f1.t_s, windows=tuple(windows),
+            R_ned_frd=Rm, omega_frd=omega_hist, omega_img_frd=omega_img, uv0_px=uv0[gi],
+            uv1_px=uv1[gi], inlier_px=inl_all, n_fit_ned=n_fit, n_fit_cov_ned=n_cov, M_ned=M_ned,
+            M_cov_ned=M_cov,
+            v_ned_used=v_used, fb_rejected=fb_rejected, lk_failed=lk_failed, seq0=f0.seq,
+            seq1=f1.seq)
+
+    def _fit_window(self, k: int, axis_ned: Arr, P: Arr, F: Arr, Rm: Arr,
+                    course_ned: ArrayLike | None, R0: Arr, n_visible: int,
+                    n_tracked: int) -> tuple[WindowFlow, NDArray[np.bool_]] | None:
+        p = self.params
+        if len(P) < p.min_points:
+            return None
+        eta_b = Rm.T @ axis_ned
+        fit = fit_translational_flow_fast(P, F, eta_b, huber_k=p.huber_k, reject_k=p.reject_k,
+                                          iterations=p.irls_iterations,
+                                          weighting=p.fit_weighting)  # type: ignore[arg-type]
+        inl = fit.inliers
+        if fit.n_used < p.min_points or not np.all(np.isfinite(fit.x)):
+            return None
+        Pi_, Fi = P[inl], F[inl]
+        est = p.estimator
+        G, A = window_gains(Pi_, eta_b, est, p.fit_weighting)  # type: ignore[arg-type]
+        # eq. (10) with the moments summed over the same points: x = -Λ⁻¹ Σ pdot_i,
+        # Λ = Σ <p_i, eta_hat> pi_i (uniform area weights cancel)
+        Lam = A if est is FlowEstimator.EQ10 else sym_sum(Pi_, Pi_ @ eta_b)
+        x_eq10 = -np.linalg.solve(Lam, Fi.sum(axis=0))
+        if est is FlowEstimator.LSQ:
+            x_b, cov_b = fit.x, fit.cov
+        else:
+            x_b = x_eq10
+            Lam_inv = np.linalg.inv(Lam)
+            cov_b = fit.sigma**2 * Lam_inv @ sym_sum(Pi_, np.ones(len(Pi_))) @ Lam_inv.T
+        # the gain tensor in NED: w_ned = (1/d) Σ_j eta'_j G_ned[j] v_ned
+        Gb = np.einsum("kj,jab->kab", Rm, G)  # G_b for eta'_ned: Σ_k (Rᵀ eta')_k G_k
+        G_ned = np.einsum("ia,kab,jb->kij", Rm, Gb, Rm)
+        heading = R0[:, 0] if course_ned is None else np.asarray(course_ned, dtype=float)
+        window = WindowFlow(
+            direction_ned=axis_ned.copy(),
+            R_ned_win=frame_from_normal_and_heading(axis_ned, heading),
+            w_ned=Rm @ x_b, w_cov_ned=Rm @ cov_b @ Rm.T, gain_ned=G_ned, w_lsq_ned=Rm @ fit.x,
+            w_eq10_ned=Rm @ x_eq10, n_points=p.n_points, n_visible=n_visible, n_tracked=n_tracked,
+            n_inliers=int(fit.n_used), coverage=n_visible / p.n_points,
+            residual_rms=fit.residual_rms)
+        return window, inl

@@ -1,0 +1,70 @@
+"""Clock sync (TIMESYNC offset, RTT, jitter filtering, reboots) and the rate meter: pure logic."""
+
+import numpy as np
+import pytest
+
+from drivers.clocksync import ClockSync
+from drivers.rates import RateMeter
+
+
+def exchange(cs: ClockSync, t_ground: float, offset: float, up: float, down: float) -> None:
+    ts1 = cs.request(t_ground)
+    tc1 = int(round((t_ground + up - offset) * 1e9))
+    cs.on_reply(tc1, ts1, t_ground + up + down)
+
+
+def test_offset_and_rtt_with_queueing_jitter():
+    rng = np.random.default_rng(3)
+    cs = ClockSync(window=16)
+    true = 1234.5678
+    for k in range(40):
+        # symmetric 0.3 ms wire delay plus one-sided queueing delays up to 20 ms
+        q = float(rng.exponential(0.005))
+        exchange(cs, 2000.0 + k, true, 0.0003 + q, 0.0003)
+    assert cs.synced
+    assert cs.offset == pytest.approx(true, abs=0.002)
+    assert cs.rtt_s == pytest.approx(0.0006, abs=0.002)
+
+
+def test_stamping_before_sync_uses_the_lower_envelope():
+    cs = ClockSync()
+    for k in range(20):
+        t_v = 5.0 + 0.05 * k
+        lat = 0.010 + (0.02 if k % 3 else 0.0)
+        t_m = cs.stamp("ATTITUDE", t_v, 1000.0 + t_v + lat)
+        assert t_m <= 1000.0 + t_v + lat
+    assert cs.offset_s() == pytest.approx(1000.010, abs=1e-9)
+    assert not cs.synced
+
+
+def test_out_of_order_dropped_and_reboot_detected():
+    cs = ClockSync(reboot_backjump_s=1.0)
+    exchange(cs, 149.0, 50.0, 0.001, 0.001)
+    assert cs.stamp("IMU", 100.0, 150.01) is not None
+    assert cs.stamp("IMU", 99.95, 150.02) is None  # 50 ms back: out of order
+    assert cs.out_of_order == 1
+    assert cs.stamp("ATTITUDE", 99.95, 150.02) is not None  # per stream
+    t = cs.stamp("IMU", 0.5, 151.0)  # 99.5 s back: a reboot
+    assert cs.reboots == 1 and not cs.synced and t == pytest.approx(151.0)
+    exchange(cs, 152.0, 150.5, 0.001, 0.001)
+    assert cs.offset == pytest.approx(150.5, abs=1e-6)
+
+
+def test_timesync_detects_a_clock_jump_and_ignores_foreign_replies():
+    cs = ClockSync()
+    exchange(cs, 60.0, 50.0, 0.001, 0.001)
+    assert not cs.on_reply(123, 999, 61.0)  # not our ts1
+    assert cs.stale_replies == 1
+    exchange(cs, 90.0, 80.0, 0.001, 0.001)  # vehicle time jumped back by 30 s
+    assert cs.reboots == 1 and cs.offset == pytest.approx(80.0, abs=1e-6)
+
+
+def test_rate_meter():
+    m = RateMeter(window_s=3.0)
+    for k in range(100):
+        m.tick("A", 0.066 * k)
+    assert m.rate("A", 0.066 * 99) == pytest.approx(1 / 0.066, rel=1e-6)
+    assert m.rate("A", 0.066 * 99 + 1.0) < 12.0  # stopped: decays
+    assert m.rate("A", 0.066 * 99 + 3.5) == 0.0
+    assert m.rate("nothing", 1.0) == 0.0
+    assert m.counts["A"] == 100

@@ -1,0 +1,83 @@
+"""SimRunner: lockstep stepping with the emulator and frame delivery; real-time pacing; the
+clock."""
+
+import threading
+import time
+
+import pytest
+
+from drivers.sim.autopilot import make_emulator
+from drivers.sim.runner import SimRunner
+from drivers.sim.world import World
+from drivers.transport import pipe_pair
+from groundstation.config import load_config
+
+
+@pytest.fixture(scope="module")
+def cfg():
+    return load_config()
+
+
+def test_lockstep_advance_and_frames(cfg):
+    w = World(cfg)
+    _, ve = pipe_pair()
+    emu = make_emulator(w, cfg, ve)
+    frames = []
+    r = SimRunner(w, emu, frames.append)
+    r.advance_to(1.0)
+    assert w.t_s == pytest.approx(1.0) and w.tick == 400 and r.ticks == 400
+    r.advance_to(1.0)  # already there: nothing
+    assert w.tick == 400
+    r.advance_to(1.0001)
+    assert w.tick == 401
+    assert emu.time_boot_s == pytest.approx(w.t_s)
+    # 25 Hz capture, 80 ms latency: frames up to t = 0.92 s delivered, in order
+    assert 22 <= len(frames) <= 24
+    assert [f.seq for f in frames] == sorted(f.seq for f in frames)
+    assert all(f.t_deliver_s <= w.t_s for f in frames)
+
+
+def test_runner_clock_sleep_advances_the_world(cfg):
+    w = World(cfg)
+    r = SimRunner(w, None)
+    clk = r.clock()
+    t0 = clk.now()
+    clk.sleep(0.25)
+    assert clk.now() - t0 == pytest.approx(0.25) and w.tick == 100
+
+
+def test_realtime_pacing_and_stop(cfg):
+    w = World(cfg)
+    _, ve = pipe_pair()
+    emu = make_emulator(w, cfg, ve)
+    r = SimRunner(w, emu)
+    t0 = time.monotonic()
+    r.start_realtime()
+    assert r.running
+    time.sleep(1.5)
+    with r.lock:  # consistent reads from another thread
+        t_sim = w.t_s
+        wall = time.monotonic() - t0
+    r.stop()
+    assert not r.running and r.error is None
+    assert t_sim <= wall + 0.01  # never ahead of the wall clock
+    assert t_sim > 0.5 * wall  # kept up (generously, on a loaded machine)
+    assert emu.realtime_clock is None  # removed again on stop
+    assert threading.active_count() >= 1
+    n = w.tick
+    time.sleep(0.1)
+    assert w.tick == n  # stopped means stopped
+
+
+def test_realtime_epoch_maps_world_time_to_the_monotonic_clock(cfg):
+    w = World(cfg)
+    r = SimRunner(w, None)
+    r.start_realtime()
+    try:
+        time.sleep(0.5)
+        with r.lock:
+            predicted = r.realtime_epoch_s + w.t_s
+            now = time.monotonic()
+        assert 0.0 <= now - predicted < 0.2 + r.max_lag_s
+    finally:
+        r.stop()

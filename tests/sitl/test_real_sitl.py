@@ -1,0 +1,141 @@
+"""Against real ArduPilot SITL: ``ARDUPILOT_SITL=/path/to/arducopter pytest tests/sitl``.
+
+Skipped (with the reason) when the variable is unset. Build the binary with ArduPilot's own
+instructions (BUILD.md): ``./waf configure --board sitl && ./waf copter`` →
+build/sitl/bin/arducopter.
+Each test starts its own SITL instance on free ports and always stops it.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import socket
+import time
+from pathlib import Path
+
+import pytest
+
+from drivers.sitl.process import port_free
+from drivers.sitl.stack import SitlStack, SitlStackOptions
+from groundstation.config import load_scenario
+
+BINARY = os.environ.get("ARDUPILOT_SITL", "")
+
+pytestmark = [
+    pytest.mark.sitl,
+    pytest.mark.slow,
+    pytest.mark.skipif(not BINARY, reason="ARDUPILOT_SITL is not set (path to an ArduPilot SITL "
+                       "'arducopter' binary; build: ./waf configure --board sitl && ./waf copter)"),
+    pytest.mark.skipif(bool(BINARY) and not os.access(BINARY, os.X_OK),
+                       reason=f"ARDUPILOT_SITL={BINARY} is not an executable file"),
+]
+
+
+class Gcs:
+    """A plain pymavlink ground station (no MAVProxy), per shared/MAVLINK.md."""
+
+    def __init__(self, url: str) -> None:
+        from pymavlink import mavutil
+
+        self.m = mavutil.mavlink_connection(url, source_system=255, source_component=190)
+        self.m.wait_heartbeat(timeout=30)
+        self.last: dict[str, object] = {}
+        self.texts: list[str] = []
+        for msg_id, hz in ((30, 10.0), (32, 5.0)):  # ATTITUDE, LOCAL_POSITION_NED
+            self.m.mav.command_long_send(1, 1, 511, 0, msg_id, 1e6 / hz, 0, 0, 0, 0, 0)
+
+    def pump(self, seconds: float) -> None:
+        end = time.monotonic() + seconds
+        self.m.mav.heartbeat_send(6, 8, 0, 0, 0)
+        while time.monotonic() < end:
+            msg = self.m.recv_match(blocking=True, timeout=0.1)
+            if msg is None:
+                continue
+            self.last[msg.get_type()] = msg
+            if msg.get_type() == "STATUSTEXT":
+                self.texts.append(msg.text)
+
+    def param(self, name: str) -> float:
+        self.last.pop("PARAM_VALUE", None)
+        for _ in range(5):
+            self.m.mav.param_request_read_send(1, 1, name.encode(), -1)
+            self.pump(0.5)
+            pv = self.last.get("PARAM_VALUE")
+            if pv is not None and pv.param_id == name:
+                return float(pv.param_value)
+        raise AssertionError(f"no PARAM_VALUE for {name}")
+
+    def command(self, cmd: int, *params: float) -> None:
+        p = list(params) + [0.0] * (7 - len(params))
+        self.m.mav.command_long_send(1, 1, cmd, 0, *p)
+
+    @property
+    def armed(self) -> bool:
+        hb = self.last.get("HEARTBEAT")
+        return bool(hb and hb.base_mode & 128)
+
+    @property
+    def mode(self) -> int | None:
+        hb = self.last.get("HEARTBEAT")
+        return None if hb is None else hb.custom_mode
+
+
+def test_arm_take_off_hover_and_land_through_real_arducopter(tmp_path):
+    cfg = load_scenario("flat")
+    opts = SitlStackOptions(Path(BINARY), "flat", log_dir=tmp_path)
+    with SitlStack(cfg, opts) as st:
+        gcs = Gcs(st.mavlink_url)
+        # our parameter file reached ArduPilot (trailing comments and all)
+        assert gcs.param("FRAME_TYPE") == 1 and gcs.param("GUID_OPTIONS") == 8
+        assert gcs.param("MOT_THST_HOVER") == pytest.approx(cfg.sim.autopilot.hover_throttle_param)
+        t0 = time.monotonic()
+        while not gcs.armed:
+            assert time.monotonic() - t0 < 150, f"not armed; SITL said {gcs.texts[-5:]}"
+            gcs.command(176, 1, 4)  # GUIDED
+            gcs.pump(0.3)
+            gcs.command(400, 1)  # arm
+            gcs.pump(2.0)
+        truth = st.truth()
+        assert truth is not None and truth.landed  # at rest on the ground until now
+        gcs.command(22, 0, 0, 0, 0, 0, 0, 1.0)  # NAV_TAKEOFF to 1 m
+        heights = []
+        for _ in range(16):
+            gcs.pump(0.5)
+            tr = st.truth()
+            heights.append(tr.height_above_terrain_m - cfg.sim.vehicle.gear_height_m)
+        hover = heights[-8:]  # the last 4 s
+        assert min(hover) > 0.8 and max(hover) < 1.25, heights
+        tr = st.truth()
+        assert not tr.collided and not tr.on_ground
+        assert tr.thrust_n == pytest.approx(st.bridge.ready["mass_kg"] * 9.80665, rel=0.05)
+        tilt = math.degrees(2 * math.asin(min(1.0, math.hypot(tr.q_ned_frd[1], tr.q_ned_frd[2]))))
+        assert tilt < 3.0
+        gcs.command(176, 1, 9)  # LAND
+        t1 = time.monotonic()
+        while gcs.armed:
+            assert time.monotonic() - t1 < 40, "did not land and disarm"
+            gcs.pump(0.5)
+        assert st.truth().landed and not st.truth().collided
+        status = st.bridge.status
+        assert status["bad_packets"] == 0 and status["restarts"] == 0
+        inst = st.instance
+        gcs.m.close()
+    assert port_free(5760 + 10 * inst) and port_free(9002 + 10 * inst, socket.SOCK_DGRAM)
+    assert (tmp_path / "arducopter.log").read_text().count("JSON received") >= 1
+
+
+def test_paper_experiment_converges_through_real_arducopter(tmp_path):
+    """The whole scenario, flown by the ground station's flight application over SITL's MAVLink
+    port: no collision, and the final height within 10 % of the expected d* (eq. 21)."""
+    from groundstation.app.cmd_sitl import SitlRun, sitl_overrides
+
+    overrides = sitl_overrides([])
+    cfg = load_scenario("paper-experiment", overrides)
+    opts = SitlStackOptions(Path(BINARY), "paper-experiment", tuple(overrides))
+    with SitlRun(cfg, opts, None) as run:
+        rep = run.fly()
+    assert rep["collided"] is False, rep.get("collision")
+    assert rep["exit_reason"] == "completed", (rep["exit_reason"], rep["plan_detail"],
+                                               rep["failsafes"])
+    assert rep["d_star_m"] is not None and abs(rep["d_final_rel_error"]) < 0.10, rep

@@ -1,0 +1,154 @@
+"""Helpers shared by the browser tests and benchmarks/bench_dashboard.py.
+
+- :func:`open_sim_flight`: the built-in simulator on real sockets (MAVLink over UDP, MJPEG video)
+  with a connected, running flight application (groundstation.app.session).
+- :class:`Browser`: Debian chromium, headless, through Playwright (recipe of shared/VISER.md).
+  Chromium is confined to one CPU (the last) when the machine has several, so its software WebGL
+  does not starve the simulator and the flight loop on a small machine; pages are opened with
+  ``?fixedDpr=0.5`` (viser renders the 3D view at half resolution: software WebGL is fill-bound).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import shutil
+import tempfile
+import time
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+CHROMIUM = "/usr/bin/chromium"
+CHROMIUM_ARGS = [
+    "--no-sandbox",
+    "--disable-gpu",
+    "--disable-quic",
+    "--no-first-run",
+    "--disable-background-networking",
+    "--disable-component-update",
+    "--disable-sync",
+]
+ARTIFACTS = Path(__file__).resolve().parents[2] / "artifacts" / "web"
+PAGE_QUERY = "?fixedDpr=0.5"
+
+
+def chromium_missing() -> str | None:
+    """Why the browser tests cannot run here, or None."""
+    if not os.path.exists(CHROMIUM):
+        return (
+            f"{CHROMIUM} not found: install Debian chromium (apt-get install -y chromium; "
+            "`make test` does it)"
+        )
+    try:
+        import playwright.sync_api  # noqa: F401
+    except ImportError:
+        return "the python package playwright is not installed (pip install -e '.[test]')"
+    return None
+
+
+@dataclass
+class SimFlight:
+    cfg: Any
+    sim: Any
+    app: Any
+
+    def stop(self) -> None:
+        self.app.stop()
+        self.sim.stop()
+
+
+def open_sim_flight(cfg: Any, timeout_s: float = 30.0) -> SimFlight:
+    """Simulator (real time, real sockets) plus a connected, started FlightApp."""
+    from groundstation.app.session import SimVehicle, open_app
+
+    sim = SimVehicle(cfg, lockstep=False)
+    app = open_app(cfg, sim.link_source, sim.video_source, sim.clock, truth_fn=sim.current_truth)
+    try:
+        sim.start()
+        app.connect(timeout_s)
+        app.start()
+    except BaseException:
+        with contextlib.suppress(Exception):
+            app.stop()
+        sim.stop()
+        raise
+    return SimFlight(cfg, sim, app)
+
+
+@contextlib.contextmanager
+def _cpu_affinity(cpus: set[int] | None) -> Iterator[None]:
+    """Run the body (and the processes it spawns) on ``cpus``; this thread's mask is restored."""
+    if not cpus or not hasattr(os, "sched_setaffinity"):
+        yield
+        return
+    old = os.sched_getaffinity(0)
+    try:
+        os.sched_setaffinity(0, cpus)
+        yield
+    finally:
+        os.sched_setaffinity(0, old)
+
+
+def browser_cpus() -> set[int] | None:
+    cpus = sorted(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else []
+    return {cpus[-1]} if len(cpus) >= 2 else None
+
+
+class Browser:
+    """One headless chromium (persistent context = fresh profile) for several pages."""
+
+    def __init__(
+        self, viewport: tuple[int, int] = (1280, 800), cpus: set[int] | None = None
+    ) -> None:
+        from playwright.sync_api import sync_playwright
+
+        self._dir = tempfile.mkdtemp(prefix="gs-chromium-")
+        with _cpu_affinity(cpus if cpus is not None else browser_cpus()):
+            self._pw = sync_playwright().start()
+            self.ctx = self._pw.chromium.launch_persistent_context(
+                self._dir,
+                executable_path=CHROMIUM,
+                headless=True,
+                args=CHROMIUM_ARGS,
+                viewport={"width": viewport[0], "height": viewport[1]},
+            )
+        self.ctx.set_default_timeout(30_000)
+        self._first = self.ctx.pages[0] if self.ctx.pages else None
+
+    def page(self, url: str) -> Any:
+        """A new tab on the dashboard, once its controls are there."""
+        if self._first is not None:
+            page, self._first = self._first, None
+        else:
+            page = self.ctx.new_page()
+        page.goto(url + PAGE_QUERY)
+        page.get_by_role("button", name="ABORT → LAND").wait_for(timeout=60_000)
+        return page
+
+    def close(self) -> None:
+        with contextlib.suppress(Exception):
+            self.ctx.close()
+        with contextlib.suppress(Exception):
+            self._pw.stop()
+        shutil.rmtree(self._dir, ignore_errors=True)
+
+
+def screenshot(page: Any, name: str) -> Path:
+    ARTIFACTS.mkdir(parents=True, exist_ok=True)
+    path = ARTIFACTS / f"{name}.png"
+    page.screenshot(path=str(path))
+    return path
+
+
+def wait_for(cond: Callable[[], Any], timeout_s: float, what: str, period_s: float = 0.1) -> Any:
+    """Poll ``cond`` until it returns something truthy; AssertionError naming ``what`` if not."""
+    t_end = time.monotonic() + timeout_s
+    while True:
+        v = cond()
+        if v:
+            return v
+        if time.monotonic() > t_end:
+            raise AssertionError(f"timed out after {timeout_s:g} s waiting for {what}")
+        time.sleep(period_s)

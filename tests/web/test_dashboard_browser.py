@@ -1,0 +1,192 @@
+"""The dashboard in a real browser (headless Debian chromium, Playwright) on the real simulator.
+
+The simulator serves MAVLink over UDP and video as MJPEG over HTTP; the flight application connects
+to them as to a vehicle; the dashboard serves it with an operator token. The tests run in file order
+on one flight: watch-only tab, hand-over, the gains check, then arm → take off → engage → abort.
+A screenshot per test goes to artifacts/web/.
+"""
+
+from __future__ import annotations
+
+import time
+
+import pytest
+
+from groundstation.app.fsm import FlightState
+from groundstation.core.types import FlightMode
+from tests.web.headless import Browser, chromium_missing, screenshot, wait_for
+from web import start_dashboard
+
+pytestmark = [
+    pytest.mark.browser,
+    pytest.mark.skipif(chromium_missing() is not None, reason=chromium_missing() or ""),
+]
+
+TOKEN = "s3cret-operator"
+
+
+@pytest.fixture(scope="module")
+def dash(flight):
+    d = start_dashboard(flight.app, flight.cfg.web, port=0, token=TOKEN)
+    yield d
+    d.stop()
+
+
+@pytest.fixture(scope="module")
+def browser():
+    b = Browser()
+    yield b
+    b.close()
+
+
+def text_input(page, label: str):
+    """viser text inputs are not linked to their label: the input inside the label's row."""
+    return page.get_by_text(label, exact=True).locator("xpath=ancestor::div[.//input][1]//input")
+
+
+def unlock(page, token: str) -> None:
+    text_input(page, "Operator token").fill(token)
+    page.get_by_role("button", name="Unlock", exact=True).click()
+
+
+def access_text(page) -> str:
+    return page.locator("[data-testid=access]").inner_text()
+
+
+def result_text(page) -> str:
+    loc = page.locator("[data-testid=result]")
+    return loc.inner_text() if loc.count() else ""
+
+
+def wait_result(page, *words: str, timeout_s: float = 20.0) -> str:
+    return wait_for(
+        lambda: (t := result_text(page)) and all(w in t for w in words) and t,
+        timeout_s,
+        f"result line with {words}",
+    )
+
+
+@pytest.fixture(scope="module")
+def operator(browser, dash):
+    """The operator's tab: unlocked with the token, holding control."""
+    page = browser.page(dash.url)
+    unlock(page, TOKEN)
+    wait_for(lambda: "IN CONTROL" in access_text(page), 20, "the operator tab to take control")
+    return page
+
+
+def test_page_connects_and_shows_the_flight(flight, dash, operator):
+    page = operator
+    state = page.locator("[data-testid=state]")
+    wait_for(lambda: state.count() and state.inner_text() == "READY", 90, "state READY in the page")
+    assert (
+        page.locator("[data-testid=vehicle-mode]").inner_text()
+        == flight.app.snapshot().vehicle_mode.value
+    )
+    # camera view (a JPEG blob), five uplot charts, the 3D canvas
+    page.locator("img[src^='blob:']").first.wait_for()
+    wait_for(lambda: page.locator(".uplot canvas").count() >= 5, 30, "five live plots")
+    assert page.locator("canvas").count() >= 6
+    for label in ("d (m)", "w_x (1/s)", "w_z (1/s)", "thrust (N)", "tilt (°)"):
+        assert page.locator(".uplot").filter(has_text=label).count() == 1, label
+    assert dash.stats.errors == 0
+    screenshot(page, "connected")
+
+
+def test_tab_without_token_cannot_arm(flight, dash, browser, operator):
+    watcher = browser.page(dash.url)
+    wait_for(lambda: "WATCH ONLY" in access_text(watcher), 20, "watch-only access line")
+    watcher.get_by_role("button", name="Arm", exact=True).click()
+    txt = wait_result(watcher, "refused", "watch-only")
+    assert "arm" in txt
+    assert watcher.get_by_role("button", name="Confirm arm").count() == 0  # no modal offered
+    watcher.get_by_role("button", name="ABORT → LAND").click()  # abort is a control too
+    wait_result(watcher, "abort", "refused", "watch-only")
+    time.sleep(1.0)
+    s = flight.app.snapshot()
+    assert not s.armed and s.state is FlightState.READY
+    screenshot(watcher, "watch_only_refused")
+    watcher.close()
+
+
+def test_control_hand_over_is_visible_in_both_tabs(dash, browser, operator):
+    second = browser.page(dash.url)
+    unlock(second, TOKEN)
+    wait_for(lambda: "UNLOCKED" in access_text(second), 20, "second tab unlocked, not in control")
+    second.get_by_role("button", name="Take control", exact=True).click()
+    wait_for(lambda: "IN CONTROL" in access_text(second), 20, "second tab in control")
+    wait_for(lambda: "UNLOCKED" in access_text(operator), 20, "operator tab lost control")
+    sid = dash.access.controller
+    ctl = operator.locator("[data-testid=controller]")
+    wait_for(lambda: ctl.inner_text() == f"tab #{sid}", 20, "status line naming the new controller")
+    operator.get_by_role("button", name="Arm", exact=True).click()
+    wait_result(operator, "refused", "does not have control")
+    screenshot(operator, "hand_over")
+    operator.get_by_role("button", name="Take control", exact=True).click()
+    wait_for(lambda: "IN CONTROL" in access_text(operator), 20, "operator took control back")
+    wait_for(lambda: "UNLOCKED" in access_text(second), 20, "second tab sees the hand-over")
+    second.close()
+
+
+def test_gain_edit_outside_region_23_is_refused(flight, operator):
+    page = operator
+    kd0 = flight.app.snapshot().kd
+    region = page.locator("[data-testid=region]")
+    kd = page.get_by_label("kD", exact=True)
+    kd.fill("10")  # kD/kP = 3.6 > 2.679 (eq. 23 for 14° and a 20° window)
+    kd.press("Tab")
+    wait_for(
+        lambda: region.inner_text() == "region (23) violated", 20, "live region (23) violation"
+    )
+    page.get_by_role("button", name="Apply gains", exact=True).click()
+    txt = wait_result(page, "set_gains", "refused")
+    assert "upper bound" in txt and "eq. (23)" in txt
+    assert flight.app.snapshot().kd == kd0
+    screenshot(page, "gains_refused")
+    kd.fill(f"{kd0:g}")
+    kd.press("Tab")
+    wait_for(lambda: region.inner_text() == "region (23) satisfied", 20, "region satisfied again")
+
+
+def _d_plot_image(page) -> str:
+    canvas = page.locator(".uplot").filter(has_text="d (m)").locator("canvas").first
+    return canvas.evaluate("c => c.toDataURL()")
+
+
+def test_arm_take_off_engage_and_abort(flight, operator):
+    app, page = flight.app, operator
+    # Arm: the confirmation modal, then the emulated vehicle reports armed
+    page.get_by_role("button", name="Arm", exact=True).click()
+    page.get_by_role("button", name="Confirm arm").wait_for()
+    screenshot(page, "arm_confirm")
+    page.get_by_role("button", name="Confirm arm").click()
+    wait_for(lambda: app.snapshot().armed, 60, "the vehicle to report armed")
+    armed = page.locator("[data-testid=armed]")
+    wait_for(lambda: armed.inner_text() == "ARMED", 20, "ARMED in the page")
+    # Take off to the configured height
+    page.get_by_role("button", name="Take off", exact=True).click()
+    wait_result(page, "takeoff", "accepted")
+    wait_for(lambda: app.snapshot().state is FlightState.HOVER, 60, "HOVER after take-off")
+    # Engage terrain following
+    page.get_by_role("button", name="Engage", exact=True).click()
+    wait_result(page, "engage", "accepted")
+    assert any(tr.new is FlightState.FOLLOWING for tr in app.fsm.transitions)
+    state = page.locator("[data-testid=state]")
+    if app.snapshot().state is FlightState.FOLLOWING:
+        wait_for(
+            lambda: state.inner_text() == "FOLLOWING" or app.fsm.state is not FlightState.FOLLOWING,
+            20,
+            "FOLLOWING in the page",
+        )
+    # the d plot is live
+    img0 = _d_plot_image(page)
+    wait_for(lambda: _d_plot_image(page) != img0, 10, "the d plot to change")
+    time.sleep(2.0)
+    screenshot(page, "following")
+    # Abort: one click, no confirmation, the vehicle lands
+    page.get_by_role("button", name="ABORT → LAND").click()
+    wait_for(lambda: app.snapshot().vehicle_mode is FlightMode.LAND, 20, "the vehicle in LAND")
+    mode = page.locator("[data-testid=vehicle-mode]")
+    wait_for(lambda: mode.inner_text() == "LAND", 20, "LAND in the page")
+    assert page.get_by_role("button", name="Confirm arm").count() == 0
+    screenshot(page, "aborted_land")

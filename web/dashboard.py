@@ -1,0 +1,355 @@
+"""The operator dashboard: a viser server over the flight application.
+
+Reads come only from ``app.snapshot()`` (polled by one update thread at ``web.poll_rate_hz``); every
+control goes through ``app.request(...)`` (see :mod:`web.controls`). Shared views (status panels,
+plots, camera, 3D scene) are built once with ``server.gui`` / ``server.scene`` and updated once per
+refresh for every tab; the controls are built per tab. Per refresh the work is a few string
+comparisons, one small uplot data update per plot and, at ``web.image_rate_hz``, one JPEG.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import socket
+import threading
+import time
+from dataclasses import dataclass, field
+from html import escape
+from typing import Any
+
+import viser
+
+from groundstation.app.snapshot import AppSnapshot
+from groundstation.config.web import WebConfig
+from web import camera, panels
+from web.access import AccessControl, Handover, check_bind
+from web.controls import Containers, TabControls
+from web.plots import LivePlots
+from web.scene import Scene
+
+log = logging.getLogger(__name__)
+
+
+@dataclass
+class DashboardStats:
+    polls: int = 0
+    snapshots: int = 0
+    images: int = 0
+    plot_updates: int = 0
+    text_updates: int = 0
+    errors: int = 0
+    failsafe_notices: int = 0
+    update_ms: list[float] = field(default_factory=list)
+    """wall time of each refresh (includes waiting for the GIL)"""
+    cpu_s: float = 0.0
+    """CPU time of the update thread"""
+
+
+class _Text:
+    """An HTML element that is only re-sent when its content changed."""
+
+    def __init__(self, handle: viser.GuiHtmlHandle) -> None:
+        self.handle = handle
+        self.last = ""
+
+    def set(self, content: str) -> bool:
+        if content == self.last:
+            return False
+        self.last = content
+        self.handle.content = content
+        return True
+
+
+class Dashboard:
+    """A running dashboard; :meth:`stop` frees the port."""
+
+    def __init__(self, app: Any, web_cfg: WebConfig, host: str, port: int, token: str) -> None:
+        check_bind(host, token)
+        host = host.strip().strip("[]")
+        self.app = app
+        self.cfg = web_cfg
+        self.host = host
+        self._stopped = False
+        self.access = AccessControl(
+            token, attempts=web_cfg.unlock_attempts, lockout_s=web_cfg.unlock_lockout_s
+        )
+        self.stats = DashboardStats()
+        self.tabs: dict[int, TabControls] = {}
+        self._tabs_lock = threading.Lock()
+        self._stop = threading.Event()
+        self._failsafe_mark: float | None = None
+        self.server = viser.ViserServer(host=host, port=port, label="groundstation", verbose=False)
+        self.port = int(self.server.get_port())
+        if port and self.port != port:
+            log.warning("dashboard port %d busy: serving on %d", port, self.port)
+        try:
+            self._build()
+        except BaseException:
+            self.server.stop()
+            raise
+        self.server.on_client_connect(self._on_connect)
+        self.server.on_client_disconnect(self._on_disconnect)
+        self._thread = threading.Thread(target=self._run, name="dashboard", daemon=True)
+        self._thread.start()
+        log.info("dashboard at %s", self.url)
+
+    # --- public --------------------------------------------------------------------------------
+
+    @property
+    def url(self) -> str:
+        h = self.host
+        if h in ("0.0.0.0", "::", ""):
+            h = socket.gethostname()
+        if ":" in h:
+            h = f"[{h}]"
+        return f"http://{h}:{self.port}/"
+
+    def stop(self) -> None:
+        """Stop the update thread and the server; the port is free when this returns."""
+        if self._stopped:
+            return
+        self._stopped = True
+        self._stop.set()
+        if self._thread.is_alive():
+            self._thread.join(timeout=5.0)
+        self.server.stop()
+
+    def __enter__(self) -> Dashboard:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.stop()
+
+    # --- layout --------------------------------------------------------------------------------
+
+    def _build(self) -> None:
+        gui = self.server.gui
+        app_cfg = self.app.cfg
+        gui.configure_theme(control_width="large", show_share_button=False, show_logo=False)
+        gui.add_html(
+            f"<div><b>{escape(app_cfg.vehicle.name)}</b> · "
+            f"<small>{escape(app_cfg.name)}</small></div>",
+            order=0.0,
+        )
+        self.status = _Text(gui.add_html(panels.waiting_html(), order=2.0))
+        access = gui.add_folder("Access", order=3.0)
+        flight = gui.add_folder("Flight", order=4.0)
+        with flight:
+            self.gains_in_use = _Text(gui.add_html("", order=19.0))
+        tuning = gui.add_folder("Set-points and gains", order=5.0, expand_by_default=True)
+        # Abort and a one-line status in a small floating panel: always in view, whatever the
+        # control panel's scroll position
+        self.safety = gui.add_panel()
+        safety_tab = self.safety.add_tab("Abort", viser.Icon.ALERT_TRIANGLE)
+        with safety_tab:
+            self.glance = _Text(gui.add_html("", order=2.0))
+        self.safety.float(x=15, y=-15, width=330)
+        self.where = Containers(safety_tab, access, flight, tuning)
+        with gui.add_folder("Estimator", order=6.0):
+            self.estimator = _Text(gui.add_html(""))
+        with gui.add_folder("Pre-arm, failsafes, messages", order=7.0):
+            self.alerts = _Text(gui.add_html(""))
+        self.panel = panel = gui.add_panel()
+        self._live = panel.add_tab("Live", viser.Icon.CAMERA)
+        with self._live:
+            self.image = gui.add_image(
+                camera.placeholder(self.cfg.image_width_px),
+                format="jpeg",
+                jpeg_quality=self.cfg.jpeg_quality,
+            )
+        with panel.add_tab("Link and video", viser.Icon.ANTENNA):
+            self.link = _Text(gui.add_html(""))
+            self.video = _Text(gui.add_html(""))
+            self.preflight = _Text(gui.add_html(""))
+        panel.dock_right()
+        panel.set_width(460)
+        self.plots: LivePlots | None = None
+        self.scene = Scene(
+            self.server,
+            app_cfg,
+            trail_points=self.cfg.trail_points,
+            trail_spacing_m=self.cfg.trail_spacing_m,
+            extent_m=self.cfg.terrain_extent_m,
+            width_m=self.cfg.terrain_width_m,
+        )
+
+    def _build_plots(self, s: AppSnapshot) -> None:
+        """Plots are made with the first snapshot: the true-d series only when there is a truth."""
+        with self._live:
+            self.plots = LivePlots(
+                self.server.gui,
+                window_s=self.cfg.plot_window_s,
+                sample_rate_hz=self.cfg.poll_rate_hz,
+                show_truth=s.truth is not None,
+            )
+
+    # --- tabs ----------------------------------------------------------------------------------
+
+    def _on_connect(self, client: viser.ClientHandle) -> None:
+        h = self.access.connect(client.client_id)
+        try:
+            tab = TabControls(client, self.app, self.access, self.where, self._announce)
+        except Exception:
+            log.exception("could not build the controls of tab #%d", client.client_id)
+            return
+        with self._tabs_lock:
+            self.tabs[client.client_id] = tab
+        if h is not None:
+            self._announce(h)
+
+    def _on_disconnect(self, client: viser.ClientHandle) -> None:
+        with self._tabs_lock:
+            self.tabs.pop(client.client_id, None)
+        h = self.access.disconnect(client.client_id)
+        if h is not None:
+            self._announce(h)
+
+    def _announce(self, h: Handover) -> None:
+        """A hand-over shows in every tab: its access line, the status panel, a notification."""
+        with self._tabs_lock:
+            tabs = list(self.tabs.values())
+        for t in tabs:
+            try:
+                t.refresh_access()
+                t.client.add_notification("Control", h.reason, auto_close_seconds=6.0, color="blue")
+            except Exception:  # a tab closing meanwhile
+                log.debug("hand-over notice to tab #%d failed", t.cid, exc_info=True)
+        self.status.last = ""  # re-render the control line
+
+    def _control_text(self) -> str:
+        ctl = self.access.controller
+        if ctl is None:
+            return panels.badge("nobody in control", panels.GREY, "controller")
+        since = time.monotonic() - self.access.controller_since_s
+        return (
+            panels.badge(f"tab #{ctl}", panels.BLUE, "controller")
+            + f" <small>for {since:.0f} s</small>"
+        )
+
+    # --- the update thread ---------------------------------------------------------------------
+
+    def _run(self) -> None:
+        c = self.cfg
+        period = 1.0 / c.poll_rate_hz
+        every = {
+            "text": 1.0 / c.status_rate_hz,
+            "plot": 1.0 / c.plot_rate_hz,
+            "image": 1.0 / c.image_rate_hz,
+            "scene": 1.0 / c.scene_rate_hz,
+            "geometry": 1.0 / c.geometry_rate_hz,
+        }
+        due = dict.fromkeys(every, 0.0)
+
+        def is_due(key: str, now: float) -> bool:
+            """Rates kept on the poll grid: the schedule keeps its phase, no burst after a stall."""
+            if now < due[key]:
+                return False
+            due[key] = max(due[key] + every[key], now - 0.5 * period)
+            return True
+
+        last: AppSnapshot | None = None
+        last_frames = -1
+        while not self._stop.wait(period):
+            self.stats.polls += 1
+            try:
+                s = self.app.snapshot()
+                if s is None or s is last:
+                    continue
+                t0 = time.perf_counter()
+                c0 = time.thread_time()
+                last = s
+                self.stats.snapshots += 1
+                now = time.monotonic()
+                if self.plots is None:
+                    self._build_plots(s)
+                assert self.plots is not None
+                self.plots.add(s)
+                if is_due("plot", now):
+                    self.plots.refresh()
+                    self.stats.plot_updates += 1
+                new_frame = s.frame is not None and s.frames_processed != last_frames
+                if new_frame and is_due("image", now):
+                    last_frames = s.frames_processed
+                    self._update_image(s)
+                if is_due("scene", now):
+                    self.scene.update(s, slow=is_due("geometry", now))
+                if is_due("text", now):
+                    self._update_text(s)
+                self._notify_failsafes(s)
+                self.stats.update_ms.append((time.perf_counter() - t0) * 1e3)
+                self.stats.cpu_s += time.thread_time() - c0
+                del self.stats.update_ms[:-2000]
+            except Exception:  # the dashboard must outlive a bad snapshot
+                self.stats.errors += 1
+                log.exception("dashboard update failed")
+
+    def _notify_failsafes(self, s: AppSnapshot) -> None:
+        """A failsafe that fires while the dashboard runs pops up in every tab."""
+        fss = s.failsafes
+        if self._failsafe_mark is None:  # those before the first snapshot are only listed
+            self._failsafe_mark = fss[-1].t_s if fss else -math.inf
+            return
+        new = [f for f in fss if f.t_s > self._failsafe_mark]
+        if not new:
+            return
+        self._failsafe_mark = new[-1].t_s
+        with self._tabs_lock:
+            tabs = list(self.tabs.values())
+        for f in new:
+            title, body = panels.failsafe_notice(f)
+            self.stats.failsafe_notices += 1
+            for t in tabs:
+                try:
+                    t.client.add_notification(title, body, auto_close_seconds=20.0, color="red")
+                except Exception:  # a tab closing meanwhile
+                    log.debug("failsafe notice to tab #%d failed", t.cid, exc_info=True)
+
+    def _update_image(self, s: AppSnapshot) -> None:
+        assert s.frame is not None
+        n = 0 if s.flow_uv0 is None else len(s.flow_uv0)
+        n_in = 0 if s.flow_inliers is None else int(s.flow_inliers.sum())
+        cap = f"{s.video.fps:.0f} fps  {n_in}/{n} inliers  lat {s.video_latency_s * 1e3:.0f} ms"
+        self.image.image = camera.overlay(
+            s.frame,
+            s.flow_uv0,
+            s.flow_uv1,
+            s.flow_inliers,
+            width_px=self.cfg.image_width_px,
+            flow_scale=self.cfg.flow_scale,
+            caption=cap,
+        )
+        self.stats.images += 1
+
+    def _update_text(self, s: AppSnapshot) -> None:
+        n = 0
+        n += self.status.set(panels.status_html(s, self._control_text()))
+        n += self.glance.set(panels.glance_html(s))
+        n += self.gains_in_use.set(panels.gains_html(s))
+        n += self.estimator.set(panels.estimator_html(s))
+        n += self.alerts.set(panels.alerts_html(s))
+        n += self.link.set(panels.link_html(s))
+        n += self.video.set(panels.video_html(s))
+        n += self.preflight.set(panels.preflight_html(s))
+        self.stats.text_updates += n
+
+
+def start_dashboard(
+    app: Any,
+    web_cfg: WebConfig,
+    host: str | None = None,
+    port: int | None = None,
+    token: str | None = None,
+) -> Dashboard:
+    """Serve the dashboard for ``app`` (anything with ``snapshot()``, ``request()`` and ``cfg``).
+
+    ``host``, ``port`` and ``token`` override ``web_cfg``. Raises ValueError (ConfigError) for a
+    bind beyond loopback without a token.
+    """
+    return Dashboard(
+        app,
+        web_cfg,
+        web_cfg.host if host is None else host,
+        web_cfg.port if port is None else port,
+        web_cfg.token if token is None else token,
+    )

@@ -1,0 +1,139 @@
+"""Live plots (uplot): d with d*, w_x with ω*, w_z, thrust and tilt over a sliding window.
+
+Samples go into a fixed-size ring of float64 columns (one row per new snapshot); a refresh sends the
+rows inside the window. Values not known yet (no estimate, no command) repeat the last known value
+(0 before the first), because uplot's auto-range cannot skip NaN.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import viser
+import viser.uplot as uplot
+
+from groundstation.app.snapshot import AppSnapshot
+
+# columns of the ring
+T, D, D_STAR, D_TRUE, WX, W_STAR, WZ, THRUST, TILT = range(9)
+N_COLS = 9
+
+
+@dataclass(frozen=True)
+class PlotSpec:
+    title: str
+    columns: tuple[int, ...]
+    labels: tuple[str, ...]
+    colours: tuple[str, ...]
+
+
+PLOTS = (
+    PlotSpec(
+        "d (m)", (D, D_STAR, D_TRUE), ("d", "d*", "d true"), ("#1971c2", "#e8590c", "#2f9e44")
+    ),
+    PlotSpec("w_x (1/s)", (WX, W_STAR), ("w_x", "ω*"), ("#1971c2", "#e8590c")),
+    PlotSpec("w_z (1/s)", (WZ,), ("w_z",), ("#1971c2",)),
+    PlotSpec("thrust (N)", (THRUST,), ("thrust",), ("#7048e8",)),
+    PlotSpec("tilt (°)", (TILT,), ("tilt",), ("#7048e8",)),
+)
+
+
+class History:
+    """Ring buffer of plotted values, one row per snapshot time."""
+
+    def __init__(self, capacity: int) -> None:
+        self._buf = np.zeros((capacity, N_COLS))
+        self._n = 0
+        self._last = np.zeros(N_COLS)
+        self.t0: float | None = None
+        self._last_t = -np.inf
+
+    @property
+    def n(self) -> int:
+        return min(self._n, len(self._buf))
+
+    def add(self, s: AppSnapshot) -> bool:
+        """Append the snapshot's values; False when its time is not newer than the last row."""
+        if s.t_s <= self._last_t:
+            return False
+        self._last_t = s.t_s
+        if self.t0 is None:
+            self.t0 = s.t_s
+        row = self._last.copy()
+        row[T] = s.t_s - self.t0
+        row[D_STAR] = s.d_star_m
+        row[W_STAR] = s.omega_star
+        e = s.estimate
+        if e is not None:
+            row[D], row[WX], row[WZ] = e.d_m, e.w_x, e.w_z
+        c = getattr(s.truth, "clearance_m", None) if s.truth is not None else None
+        row[D_TRUE] = c if c is not None else row[D]
+        if s.thrust_n is not None:
+            row[THRUST] = s.thrust_n
+        if s.tilt_deg is not None:
+            row[TILT] = s.tilt_deg
+        row[~np.isfinite(row)] = self._last[~np.isfinite(row)]
+        self._last = row
+        self._buf[self._n % len(self._buf)] = row
+        self._n += 1
+        return True
+
+    def window(self, span_s: float) -> np.ndarray:
+        """(n, N_COLS) rows of the last ``span_s`` seconds, oldest first."""
+        n, cap = self.n, len(self._buf)
+        if self._n <= cap:
+            rows = self._buf[:n]
+        else:
+            i = self._n % cap
+            rows = np.concatenate([self._buf[i:], self._buf[:i]])
+        if n == 0:
+            return rows
+        t_end = rows[-1, T]
+        k = int(np.searchsorted(rows[:, T], t_end - span_s, side="left"))
+        return rows[k:]
+
+
+class LivePlots:
+    """The uplot handles (shared by every tab) and their refresh."""
+
+    def __init__(
+        self, gui: viser.GuiApi, *, window_s: float, sample_rate_hz: float, show_truth: bool
+    ) -> None:
+        """``sample_rate_hz``: the most rows per second :meth:`add` will see (the poll rate)."""
+        self.window_s = window_s
+        self.history = History(int(window_s * sample_rate_hz * 1.2) + 64)
+        self.show_truth = show_truth
+        self.handles: list[viser.GuiUplotHandle] = []
+        self._cols: list[list[int]] = []
+        self.updates = 0
+        empty = np.zeros(2)
+        for spec in PLOTS:
+            cols = [c for c in spec.columns if show_truth or c != D_TRUE]
+            series: list[uplot.Series] = [uplot.Series(label="t (s)")]
+            for c in cols:
+                i = spec.columns.index(c)
+                series.append(uplot.Series(label=spec.labels[i], stroke=spec.colours[i], width=2))
+            h = gui.add_uplot(
+                tuple(np.array([0.0, 1.0]) if j == 0 else empty for j in range(len(cols) + 1)),
+                tuple(series),
+                title=spec.title,
+                height=140,
+                scales={"x": uplot.Scale(time=False, auto=True)},
+                legend=uplot.Legend(show=True, live=False),
+                cursor=uplot.Cursor(show=False),
+            )
+            self.handles.append(h)
+            self._cols.append(cols)
+
+    def add(self, s: AppSnapshot) -> bool:
+        return self.history.add(s)
+
+    def refresh(self) -> None:
+        rows = self.history.window(self.window_s)
+        if len(rows) < 2:
+            return
+        x = np.ascontiguousarray(rows[:, T])
+        for h, cols in zip(self.handles, self._cols, strict=True):
+            h.data = (x, *(np.ascontiguousarray(rows[:, c]) for c in cols))
+        self.updates += 1
