@@ -18,75 +18,20 @@ It stops on SIGTERM / SIGINT or when its stdin closes (so it never outlives its 
 from __future__ import annotations
 
 import argparse
-import json
 import logging
-import math
 import os
 import signal
 import sys
 import threading
-from dataclasses import fields
 from typing import Any
 
-import numpy as np
-
-from drivers.sim.world import TruthState
+from drivers.sim.childproc import LineOut, stop_on_stdin_eof, truth_to_dict
 from drivers.sitl.bridge import JSON_PORT, BridgeOptions, JsonBridge, TruthSample
 from drivers.sitl.mixer import MotorCurve, read_parm_file
 from drivers.sitl.physics import SitlModel
 from groundstation.config.root import load_scenario
 
 log = logging.getLogger("drivers.sitl.serve")
-
-_TRUTH_FIELDS = tuple(f.name for f in fields(TruthState))
-
-
-def truth_to_dict(truth: TruthState) -> dict[str, Any]:
-    out: dict[str, Any] = {}
-    for name in _TRUTH_FIELDS:
-        v = getattr(truth, name)
-        if isinstance(v, np.ndarray):
-            out[name] = v.tolist()
-        elif isinstance(v, (bool, np.bool_)):
-            out[name] = bool(v)
-        else:
-            x = float(v)
-            out[name] = x if math.isfinite(x) else None
-    return out
-
-
-def truth_from_dict(d: dict[str, Any]) -> TruthState:
-    kw: dict[str, Any] = {}
-    for name in _TRUTH_FIELDS:
-        if name not in d:
-            continue
-        v = d[name]
-        if isinstance(v, list):
-            kw[name] = np.array(v, dtype=float)
-        else:
-            kw[name] = math.nan if v is None else v
-    return TruthState(**kw)
-
-
-class _Out:
-    """Line-buffered, thread-safe writer of ``KIND {json}`` lines."""
-
-    def __init__(self, stream: Any) -> None:
-        self._stream = stream
-        self._lock = threading.Lock()
-        self.broken = False
-
-    def send(self, kind: str, payload: dict[str, Any]) -> None:
-        line = f"{kind} {json.dumps(payload, separators=(',', ':'))}\n"
-        with self._lock:
-            if self.broken:
-                return
-            try:
-                self._stream.write(line)
-                self._stream.flush()
-            except (BrokenPipeError, OSError, ValueError):
-                self.broken = True
-
 
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="python -m drivers.sitl.serve", description=__doc__,
@@ -116,7 +61,7 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     logging.basicConfig(level=logging.WARNING - 10 * min(args.verbose, 2), stream=sys.stderr,
                         format="%(asctime)s %(levelname)s %(name)s: %(message)s")
-    out = _Out(sys.stdout)
+    out = LineOut(sys.stdout)
     cfg = load_scenario(args.scenario, args.set)
     parm_text = open(args.parm).read() if args.parm else None
     model = model_from(cfg, parm_text, args.rangefinder)
@@ -133,15 +78,7 @@ def main(argv: list[str] | None = None) -> int:
     signal.signal(signal.SIGTERM, on_signal)
     signal.signal(signal.SIGINT, on_signal)
 
-    def watch_stdin() -> None:
-        try:
-            while sys.stdin.read(4096):
-                pass
-        except (OSError, ValueError):
-            pass
-        stop.set()
-
-    threading.Thread(target=watch_stdin, name="stdin-watch", daemon=True).start()
+    stop_on_stdin_eof(stop)
     opts = BridgeOptions(host=args.host, udp_port=args.udp_port, frame_rate_hz=args.frame_rate,
                          mjpeg_port=args.mjpeg_port, mjpeg=not args.no_video, model=model)
     bridge = JsonBridge(cfg, opts, truth_sink=on_truth)

@@ -9,7 +9,7 @@ import sys
 import threading
 from pathlib import Path
 
-from groundstation.app.cmd_sim import add_common, parse_web, run_dir, summary_text
+from groundstation.app.cmd_sim import add_common, parse_web, raise_priority, run_dir, summary_text
 from groundstation.app.fsm import AIRBORNE, FlightState
 from groundstation.app.plan import Plan
 from groundstation.app.report import ExitReason
@@ -88,8 +88,8 @@ def _terminal(app: object, stop: threading.Event) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from groundstation.app.session import FlightRun, open_app
     from drivers.clock import MonotonicClock
+    from groundstation.app.session import FlightRun, open_app
     from groundstation.ports import LinkError, VideoLost
 
     overrides = list(args.overrides)
@@ -105,6 +105,7 @@ def run(args: argparse.Namespace) -> int:
             plan = Plan(plan_cfg.flight)
         else:
             plan = Plan(cfg.flight)
+    raise_priority()
     clock = MonotonicClock()
     log_dir = run_dir(args.log_dir, "flight")
     video_src: str | int = int(args.video) if args.video.isdigit() else args.video

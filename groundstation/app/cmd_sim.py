@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import argparse
 import json
+import logging
+import os
 import signal
 import sys
 import threading
@@ -35,6 +37,16 @@ def register(p: argparse.ArgumentParser) -> None:
     p.add_argument("--lockstep", action="store_true",
                    help="one process on the simulated clock (still MAVLink encode/decode)")
     p.add_argument("--seed", type=int, help="simulator seed (sim.seed)")
+
+
+def raise_priority(increment: int = -10) -> None:
+    """Run the flight (and the simulated vehicle, a stand-in for separate hardware) ahead of
+    whatever else shares the CPU, e.g. a browser rendering the dashboard without a GPU. Needs the
+    privilege to lower niceness; without it the run goes on at normal priority."""
+    try:
+        os.nice(increment)
+    except (PermissionError, OSError) as exc:
+        logging.getLogger(__name__).info("could not raise the process priority: %s", exc)
 
 
 def run_dir(base: Path | None, name: str) -> Path | None:
@@ -84,6 +96,8 @@ def run(args: argparse.Namespace) -> int:
     if args.seed is not None:
         overrides.append(f"sim.seed={args.seed}")
     cfg = load_scenario(args.scenario, overrides)
+    if not args.lockstep:
+        raise_priority()  # inherited by the simulator's process
     log_dir = run_dir(args.log_dir, cfg.name)
     headless = args.headless or args.lockstep
     dash = {}

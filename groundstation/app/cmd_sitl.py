@@ -33,7 +33,7 @@ from groundstation.app.cmd_sim import add_common, parse_web, run_dir, summary_te
 from groundstation.app.fsm import FlightState
 from groundstation.app.plan import Plan, PlanStep
 from groundstation.app.report import ExitReason, TruthPoint
-from groundstation.app.session import FlightRun, open_app, plan_duration_s
+from groundstation.app.session import FlightRun, open_app, plan_duration_s, truth_point
 from groundstation.config import ConfigError, load_scenario
 from groundstation.config.root import scenario_path
 from groundstation.config.sections import SlopeMode
@@ -91,26 +91,31 @@ def sitl_overrides(user: list[str]) -> list[str]:
     return [f"{k}={v}" for k, v in SITL_DEFAULTS.items() if k not in given] + list(user)
 
 
-@dataclass
-class _Collision:
-    t_s: float
-    reason: str
-    speed_mps: float
-
-
-class _WorldView:
-    """What FlightRun.report reads of ``sim.world``, from the physics process's status."""
+class SitlVehicle:
+    """The SITL stack seen as FlightRun's ``sim`` (session.TruthSource): truth for the report,
+    collision for the end."""
 
     def __init__(self, stack: SitlStack) -> None:
-        self._stack = stack
+        self.stack = stack
 
     def _status(self) -> dict[str, Any]:
-        b = self._stack.bridge
+        b = self.stack.bridge
         return {} if b is None else dict(b.status)
 
+    def current_truth(self) -> Any:
+        return self.stack.truth()
+
+    def truth_points(self) -> list[TruthPoint]:
+        return [truth_point(tt.t_mono_s, tt.truth) for tt in self.stack.truth_history()]
+
     @property
-    def hover_throttle(self) -> float:
-        b = self._stack.bridge
+    def collided(self) -> bool:
+        b = self.stack.bridge
+        return b is not None and b.collision is not None
+
+    @property
+    def hover_throttle_true(self) -> float:
+        b = self.stack.bridge
         v = None if b is None else b.hover_throttle
         return float("nan") if v is None else float(v)
 
@@ -119,44 +124,18 @@ class _WorldView:
         return int(self._status().get("frames_dropped", 0))
 
     @property
-    def collision(self) -> _Collision | None:
-        b = self._stack.bridge
+    def collision(self) -> dict[str, Any] | None:
+        b = self.stack.bridge
         col = self._status().get("collision")
         if col is None and b is not None and b.collision is not None:
             tt = b.collision
-            return _Collision(tt.t_mono_s, "collision (details not reported yet)",
-                              float(sum(x * x for x in tt.truth.v_ned) ** 0.5))
+            return {"t_s": tt.t_mono_s, "reason": "collision (details not reported yet)",
+                    "speed_mps": float(sum(x * x for x in tt.truth.v_ned) ** 0.5)}
         if col is None:
             return None
         t = col.get("t_mono_s")
-        return _Collision(float(t if t is not None else col["t_sim_s"]), str(col["reason"]),
-                          float(col["speed_mps"]))
-
-
-class SitlVehicle:
-    """The SITL stack seen as FlightRun's ``sim``: truth for the report, collision for the end."""
-
-    def __init__(self, stack: SitlStack) -> None:
-        self.stack = stack
-        self.world = _WorldView(stack)
-
-    def current_truth(self) -> Any:
-        return self.stack.truth()
-
-    def truth_points(self) -> list[TruthPoint]:
-        out = []
-        for tt in self.stack.truth_history():
-            tr = tt.truth
-            n, p = tr.normal_ned, tr.p_ned
-            out.append(TruthPoint(tt.t_mono_s, float(tr.clearance_m),
-                                  (float(n[0]), float(n[1]), float(n[2])),
-                                  (float(p[0]), float(p[1]), float(p[2])), bool(tr.collided)))
-        return out
-
-    @property
-    def collided(self) -> bool:
-        b = self.stack.bridge
-        return b is not None and b.collision is not None
+        return {"t_s": float(t if t is not None else col["t_sim_s"]), "reason": str(col["reason"]),
+                "speed_mps": float(col["speed_mps"])}
 
 
 def resolve_binary(arg: Path | None) -> Path:
@@ -190,7 +169,7 @@ class SitlRun:
         app = open_app(cfg, stack.mavlink_url, stack.video_url, MonotonicClock(),
                        log_dir=self.log_dir, truth_fn=stack.truth)
         plan = Plan(cfg.flight, ready_timeout_s=READY_TIMEOUT_S)
-        self.run = run = FlightRun(app, cfg, cfg.name, sim=SitlVehicle(stack),  # type: ignore[arg-type]
+        self.run = run = FlightRun(app, cfg, cfg.name, sim=SitlVehicle(stack),
                                    plan=plan, on_tick=lambda a: _end_plan_when_disarmed(a, plan))
         if cfg.control.slope_mode is SlopeMode.KNOWN:
             app.pipeline.known_normal_fn = lambda: stack.truth().normal_ned  # type: ignore[union-attr]

@@ -21,9 +21,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from groundstation.app.fsm import COMMANDING, FlightState, Fsm
+from groundstation.app.fsm import COMMANDING, Fsm
 from groundstation.app.pipeline import Pipeline
-from groundstation.app.preflight import PreflightReport, run_parameter_checks, live_checks
+from groundstation.app.preflight import PreflightReport, live_checks, run_parameter_checks
 from groundstation.app.recorder import FlightRecorder
 from groundstation.app.requests import Request, RequestKind, RequestResult
 from groundstation.app.serialize import sample_to_record

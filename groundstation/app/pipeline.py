@@ -18,13 +18,14 @@ from typing import Any
 import numpy as np
 
 from groundstation.app.supervisor import CommandMode
+from groundstation.app.vision import build_vision
 from groundstation.config import Config
 from groundstation.config.sections import SlopeMode
 from groundstation.core.control import (
     GRAVITY_MPS2,
     ControlInput,
-    ControlLimits,
     ControllerConfig,
+    ControlLimits,
     Reference,
     TerrainFollowingController,
     attitude_from_thrust_vector,
@@ -34,9 +35,9 @@ from groundstation.core.control import (
 from groundstation.core.frames import quat_to_rot, yaw_of
 from groundstation.core.theory import lyapunov
 from groundstation.core.thrust import (
+    AccelBias,
     HoverEstimate,
     HoverEstimatorConfig,
-    AccelBias,
     update_hover_estimate,
 )
 from groundstation.core.types import (
@@ -48,7 +49,6 @@ from groundstation.core.types import (
     VehicleStatus,
     VelocitySample,
 )
-from groundstation.app.vision import build_vision
 from groundstation.ports import LinkSample, VideoFrame
 
 NEVER = -1e18

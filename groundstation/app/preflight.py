@@ -11,7 +11,14 @@ from dataclasses import dataclass, replace
 from typing import TYPE_CHECKING
 
 from groundstation.config import Config
-from groundstation.ports import AutopilotKind, LinkError, LinkHealth, VehicleIdentity, VehicleLink, VideoHealth
+from groundstation.ports import (
+    AutopilotKind,
+    LinkError,
+    LinkHealth,
+    VehicleIdentity,
+    VehicleLink,
+    VideoHealth,
+)
 
 if TYPE_CHECKING:
     from groundstation.app.pipeline import Pipeline

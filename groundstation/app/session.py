@@ -12,23 +12,24 @@
 from __future__ import annotations
 
 import logging
+import tempfile
 import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Protocol
 
 import numpy as np
 
 from drivers.clock import MonotonicClock
 from drivers.mavlink.ardupilot import ArduPilotLink
 from drivers.sim.autopilot import make_emulator
-from drivers.sim.mjpeg import MjpegServer
+from drivers.sim.childproc import ChildProcess
 from drivers.sim.runner import RunnerClock, SimRunner
 from drivers.sim.video_inprocess import InProcessVideoSource
 from drivers.sim.world import World
-from drivers.transport import UdpTransport, pipe_pair
+from drivers.transport import pipe_pair
 from groundstation.app.clock import CooperativeClock
 from groundstation.app.flightapp import FlightApp
 from groundstation.app.fsm import FlightState
@@ -36,7 +37,8 @@ from groundstation.app.plan import Plan, PlanStep
 from groundstation.app.recorder import FlightRecorder
 from groundstation.app.report import ExitReason, TruthPoint, build_report
 from groundstation.app.requests import Request
-from groundstation.config import Config
+from groundstation.app.tomlwrite import dumps as toml_dumps
+from groundstation.config import Config, to_dict
 from groundstation.config.link import AutopilotFlavour
 from groundstation.config.sections import SlopeMode
 from groundstation.ports import Clock, VehicleLink, VideoSource
@@ -62,35 +64,57 @@ def make_video(source: str | int, clock: Clock, cfg: Config) -> VideoSource:
 
 
 class SimVehicle:
-    """The simulated vehicle with its endpoints (real time) or in-process ends (lockstep)."""
+    """The simulated vehicle, seen by the ground station like a real one.
 
-    def __init__(self, cfg: Config, *, lockstep: bool, mavlink_port: int = 0, video_port: int = 0,
-                 host: str = "127.0.0.1") -> None:
+    Real time: the world, its autopilot emulator and its camera run in their own process
+    (:mod:`drivers.sim.serve`), on a MAVLink UDP endpoint and an MJPEG stream; their truth comes
+    back on that process's stdout. Lockstep: the same parts in this process, on a byte pipe and an
+    in-process video source, stepped by the simulated clock.
+    """
+
+    def __init__(self, cfg: Config, *, lockstep: bool, log_dir: Path | None = None) -> None:
         self.cfg = cfg
         self.lockstep = lockstep
-        self.world = World(cfg)
-        self.truth: list[TruthPoint] = []
+        self._truth: list[TruthPoint] = []
         self._truth_lock = threading.Lock()
-        self.mjpeg: MjpegServer | None = None
+        self.child: ChildProcess | None = None
+        self.world: World | None = None
         self.video: InProcessVideoSource | None = None
         if lockstep:
-            emu_end, self.gs_end = pipe_pair("sim")
+            self.world = World(cfg)
+            emu_end, gs_end = pipe_pair("sim")
             self.emulator = make_emulator(self.world, cfg, emu_end)
             self.runner = SimRunner(self.world, self.emulator, self._on_frame)
             self.clock: Clock = CooperativeClock(RunnerClock(self.runner))
             self.video = InProcessVideoSource(self.clock.sleep, self.clock.now,
                                               stall_s=cfg.video.stall_s)
-            self.link_source: Any = self.gs_end
+            self.link_source: Any = gs_end
             self.video_source: Any = self.video
+            self.hover_throttle_true = float(self.world.hover_throttle)
         else:
-            self.transport = UdpTransport(bind=(host, mavlink_port))
-            self.emulator = make_emulator(self.world, cfg, self.transport)
-            self.mjpeg = MjpegServer(host, video_port)
-            self.runner = SimRunner(self.world, self.emulator, self._on_frame)
+            self._cfg_dir = tempfile.TemporaryDirectory(prefix="gs-sim-")
+            cfg_file = Path(self._cfg_dir.name) / "scenario.toml"
+            cfg_file.write_text(toml_dumps(to_dict(cfg)))
+            self.child = ChildProcess("drivers.sim.serve", ["--scenario", str(cfg_file)],
+                                      name="simulator", log_dir=log_dir, log_name="simulator.log")
             self.clock = MonotonicClock()
-            port = self.transport.local_port
-            self.link_source = f"udpout:{host}:{port}"
-            self.video_source = self.mjpeg.url
+
+    def start(self) -> None:
+        if self.child is not None:
+            self.child.start()
+            ready = self.child.ready or {}
+            self.link_source = ready["ground_url"]
+            self.video_source = ready["mjpeg_url"]
+            self.hover_throttle_true = float(ready.get("hover_throttle", float("nan")))
+
+    def stop(self) -> None:
+        if self.child is not None:
+            self.child.stop()
+            self._cfg_dir.cleanup()
+        else:
+            self.runner.stop()
+            if isinstance(self.clock, CooperativeClock):
+                self.clock.close()
 
     @property
     def mavlink_url(self) -> str:
@@ -98,41 +122,68 @@ class SimVehicle:
 
     def _on_frame(self, frame: Any) -> None:
         tr = frame.truth
-        # truth on the ground clock: simulated time in lockstep, the monotonic clock in real time
-        epoch = 0.0 if self.lockstep else (self.runner.realtime_epoch_s or 0.0)
         with self._truth_lock:
-            self.truth.append(TruthPoint(float(frame.t_capture_s) + epoch, float(tr.clearance_m),
-                                         tuple(map(float, tr.normal_ned)), tuple(map(float, tr.p_ned)),
-                                         bool(tr.collided)))
-        if self.mjpeg is not None:
-            self.mjpeg.publish(frame)
+            self._truth.append(truth_point(float(frame.t_capture_s), tr))
         if self.video is not None:
             self.video.push(frame)
 
     def current_truth(self) -> Any:
+        if self.child is not None:
+            return self.child.latest_truth()
         with self.runner.lock:
-            return self.world.truth
+            return self.world.truth  # type: ignore[union-attr]
 
     def truth_points(self) -> list[TruthPoint]:
+        """Truth at every capture, on the ground clock (simulated time in lockstep)."""
+        if self.child is not None:
+            return [truth_point(t.t_mono_s, t.truth) for t in self.child.history()]
         with self._truth_lock:
-            return list(self.truth)
+            return list(self._truth)
 
     @property
     def collided(self) -> bool:
-        return self.world.collision is not None
+        if self.child is not None:
+            return self.child.collision is not None
+        return self.world is not None and self.world.collision is not None
 
-    def start(self) -> None:
-        if not self.lockstep:
-            self.runner.start_realtime()
+    @property
+    def collision(self) -> dict[str, Any] | None:
+        if self.child is not None:
+            return (self.child.status or {}).get("collision") or (
+                None if self.child.collision is None else {"t_s": self.child.collision.t_mono_s})
+        col = self.world.collision if self.world is not None else None
+        return None if col is None else {"t_s": col.t_s, "reason": col.reason, "speed_mps": col.speed_mps}
 
-    def stop(self) -> None:
-        self.runner.stop()
-        if isinstance(self.clock, CooperativeClock):
-            self.clock.close()
-        if self.mjpeg is not None:
-            self.mjpeg.stop()
-        if not self.lockstep:
-            self.transport.close()
+    @property
+    def frames_dropped(self) -> int:
+        if self.child is not None:
+            return int((self.child.status or {}).get("frames_dropped", 0))
+        return int(self.world.frames_dropped) if self.world is not None else 0
+
+
+def truth_point(t_s: float, tr: Any) -> TruthPoint:
+    return TruthPoint(t_s, float(tr.clearance_m), tuple(map(float, tr.normal_ned)),
+                      tuple(map(float, tr.p_ned)), bool(tr.collided))
+
+
+class TruthSource(Protocol):
+    """What a flight on a simulated vehicle knows of the truth (SimVehicle, the SITL stack)."""
+
+    def current_truth(self) -> Any: ...
+
+    def truth_points(self) -> list[TruthPoint]: ...
+
+    @property
+    def collided(self) -> bool: ...
+
+    @property
+    def collision(self) -> dict[str, Any] | None: ...
+
+    @property
+    def hover_throttle_true(self) -> float: ...
+
+    @property
+    def frames_dropped(self) -> int: ...
 
 
 def open_app(cfg: Config, link_source: Any, video_source: Any, clock: Clock, *, lockstep: bool = False,
@@ -154,7 +205,7 @@ class FlightRun:
     app: FlightApp
     cfg: Config
     scenario: str
-    sim: SimVehicle | None = None
+    sim: TruthSource | None = None
     plan: Plan | None = None
     normals: list[tuple[float, np.ndarray]] = field(default_factory=list)
     exit_reason: ExitReason | None = None
@@ -259,11 +310,9 @@ class FlightRun:
                  "hover_throttle_final": app.pipeline.hover_throttle,
                  "commands_sent": app.stats.commands_sent}
         if self.sim is not None:
-            extra["hover_throttle_true"] = float(getattr(self.sim.world, "hover_throttle", float("nan")))
-            col = self.sim.world.collision
-            extra["collision"] = None if col is None else {"t_s": col.t_s, "reason": col.reason,
-                                                           "speed_mps": col.speed_mps}
-            extra["frames_dropped_sim"] = int(getattr(self.sim.world, "frames_dropped", 0))
+            extra["hover_throttle_true"] = self.sim.hover_throttle_true
+            extra["collision"] = self.sim.collision
+            extra["frames_dropped_sim"] = self.sim.frames_dropped
         return build_report(
             self.cfg, scenario=self.scenario, truth=truth, following=self.following_spans(),
             window_axis_at=self._window_axis,
@@ -288,14 +337,18 @@ def start_sim_flight(cfg: Config, *, lockstep: bool, log_dir: Path | None = None
                      scenario: str | None = None,
                      on_tick: Callable[[FlightApp], None] | None = None) -> tuple[FlightRun, SimVehicle]:
     """The simulated vehicle and a connected FlightApp with the scripted plan, not yet flying."""
-    sim = SimVehicle(cfg, lockstep=lockstep)
-    app = open_app(cfg, sim.link_source, sim.video_source, sim.clock, lockstep=lockstep,
-                   log_dir=log_dir, truth_fn=sim.current_truth)
+    sim = SimVehicle(cfg, lockstep=lockstep, log_dir=log_dir)
+    sim.start()
+    try:
+        app = open_app(cfg, sim.link_source, sim.video_source, sim.clock, lockstep=lockstep,
+                       log_dir=log_dir, truth_fn=sim.current_truth)
+    except BaseException:
+        sim.stop()
+        raise
     if cfg.control.slope_mode is SlopeMode.KNOWN:
         app.pipeline.known_normal_fn = lambda: np.asarray(sim.current_truth().normal_ned)
     run = FlightRun(app, cfg, scenario or cfg.name, sim=sim, plan=Plan(cfg.flight), on_tick=on_tick)
     try:
-        sim.start()
         app.connect(cfg.link.connect_timeout_s)
         if not lockstep:
             app.start()

@@ -22,7 +22,13 @@ from groundstation.app.requests import Request, RequestKind, RequestResult
 from groundstation.app.validation import check_gains, check_setpoints
 from groundstation.config import Config
 from groundstation.config.flight import ClearanceAction, FallbackMode, TakeoffMethod
-from groundstation.core.safety import FailsafeKind, LyapunovMonitor, SafetyInputs, SafetyLimits, detect_failsafes
+from groundstation.core.safety import (
+    FailsafeKind,
+    LyapunovMonitor,
+    SafetyInputs,
+    SafetyLimits,
+    detect_failsafes,
+)
 from groundstation.core.types import FlightMode, VehicleStatus
 
 

@@ -16,7 +16,14 @@ from groundstation.config.flight import FailsafeConfig, FlightConfig
 from groundstation.config.link import LinkConfig
 from groundstation.config.sections import CameraConfig, ControlConfig, VehicleConfig, WindowConfig
 from groundstation.config.sim import SimConfig
-from groundstation.config.spec import ConfigError, apply_overrides, from_dict, merge, param, validate
+from groundstation.config.spec import (
+    ConfigError,
+    apply_overrides,
+    from_dict,
+    merge,
+    param,
+    validate,
+)
 from groundstation.config.vision import EstimatorConfig, FrontEndConfig, VideoConfig
 from groundstation.config.web import WebConfig
 

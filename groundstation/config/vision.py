@@ -128,6 +128,9 @@ class EstimatorConfig:
                                             doc="added to each flow-matrix entry's sigma")
     gate_probability: float = param(0.9999, lo=0.9, hi=0.9999999, hi_open=True,
                                     doc="χ² gate of the flow and velocity updates")
+    robust_factor: float = param(4.0, lo=1.0, hi=1e6,
+                                 doc="beyond the χ² gate an update is down-weighted (R x NIS/gate); "
+                                     "only beyond this multiple of the gate is it rejected (1 = hard gate)")
     reset_after_rejections: int = param(8, lo=1, hi=1000,
                                         doc="consecutive gated updates that re-initialise d, slope")
     estimate_slope: bool = param(True, doc="estimate the terrain normal (else horizontal ground)")
@@ -149,7 +152,7 @@ class EstimatorConfig:
             flow_sigma_floor_per_s=self.flow_sigma_floor_per_s, flow_cov_scale=self.flow_cov_scale,
             flow_model=self.flow_model, derotation_sigma_rad_s=self.derotation_sigma_rad_s,
             matrix_sigma_floor_per_s=self.matrix_sigma_floor_per_s,
-            gate_probability=self.gate_probability,
+            gate_probability=self.gate_probability, robust_factor=self.robust_factor,
             reset_after_rejections=self.reset_after_rejections, estimate_slope=self.estimate_slope)
 
 

@@ -97,6 +97,10 @@ class FilterParams:
     """added to every entry of the flow matrix (1/s): the tracker's systematic errors that the
     fit's covariance lacks; it keeps the weakly determined entries from biasing the distance"""
     gate_probability: float = 0.9999
+    robust_factor: float = 4.0
+    """an innovation beyond the χ² gate is down-weighted (R scaled by NIS/gate: a Huber-like update
+    that keeps heavy-tailed but genuine measurements from being thrown away); only beyond this
+    multiple of the gate is it rejected. 1 = hard gating"""
     reset_after_rejections: int = 8
     estimate_slope: bool = True
     init_min_speed_mps: float = 0.1
@@ -280,10 +284,14 @@ def _ekf_update(s: FilterState, z: Arr, hx: Arr, H: Arr, R: Arr, kind: str, t_s:
     S = 0.5 * (S + S.T)
     nis = float(y @ np.linalg.solve(S, y))
     dof = len(z)
-    ok = (not gate) or nis <= chi2_gate(dof, p.gate_probability)
+    limit = chi2_gate(dof, p.gate_probability)
+    ok = (not gate) or nis <= limit * max(p.robust_factor, 1.0)
     info = UpdateInfo(kind=kind, t_s=t_s, innovation=y, S=S, nis=nis, dof=dof, accepted=ok)
     if not ok:
         return s, info
+    if gate and nis > limit:
+        # beyond the gate but not absurd: inflate R until the innovation sits on the gate (Huber)
+        R = R * (nis / limit)
     # filterpy's update is linear (y = z - H x); feeding z - h(x) + H x gives the EKF innovation.
     # It uses the Joseph form P = (I-KH) P (I-KH)' + K R K', which stays symmetric positive
     # definite under round-off and with the suboptimal gains of a linearised model.

@@ -8,10 +8,10 @@ from groundstation.core.camera import (
     CameraKind,
     CameraModel,
     cam_to_pixel,
+    pinhole_from_fov,
     pixel_to_cam_ray,
     pixel_to_sphere,
     pixel_to_sphere_jacobian,
-    pinhole_from_fov,
     sphere_to_pixel,
 )
 from groundstation.core.frames import camera_mount

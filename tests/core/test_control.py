@@ -8,8 +8,8 @@ from hypothesis import strategies as st
 from groundstation.core.control import (
     GRAVITY_MPS2,
     ControlInput,
-    ControlLimits,
     ControllerConfig,
+    ControlLimits,
     Reference,
     TerrainFollowingController,
     attitude_from_thrust_vector,
@@ -17,7 +17,13 @@ from groundstation.core.control import (
     law_11,
     limit_thrust_vector,
 )
-from groundstation.core.frames import frame_from_normal_and_heading, quat_to_rot, spherical_direction, tilt_of, yaw_of
+from groundstation.core.frames import (
+    frame_from_normal_and_heading,
+    quat_to_rot,
+    spherical_direction,
+    tilt_of,
+    yaw_of,
+)
 
 MG = 0.85 * GRAVITY_MPS2
 

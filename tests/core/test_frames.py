@@ -1,7 +1,7 @@
 """Frames: property tests of rotations, quaternions and Euler angles (MAVLink ZYX)."""
 
 import numpy as np
-from hypothesis import given, settings
+from hypothesis import given
 from hypothesis import strategies as st
 
 from groundstation.core import frames as F

@@ -11,8 +11,8 @@ from groundstation.core.window import (
     lambda_hat_abc,
     window_gain_matrix,
     window_Lambda,
-    window_Lambda_hat,
     window_lambda,
+    window_Lambda_hat,
     window_mu,
 )
 

@@ -17,6 +17,6 @@ def flight() -> SimFlight:
     """The simulator with a connected, running flight application (no plan: the page flies)."""
     logging.getLogger("websockets").setLevel(logging.WARNING)
     cfg = load_scenario(SCENARIO)
-    f = open_sim_flight(cfg, timeout_s=cfg.link.connect_timeout_s)
+    f = open_sim_flight(cfg)
     yield f
     f.stop()

@@ -59,22 +59,13 @@ class SimFlight:
         self.sim.stop()
 
 
-def open_sim_flight(cfg: Any, timeout_s: float = 30.0) -> SimFlight:
-    """Simulator (real time, real sockets) plus a connected, started FlightApp."""
-    from groundstation.app.session import SimVehicle, open_app
+def open_sim_flight(cfg: Any) -> SimFlight:
+    """Simulator (real time, real sockets, its own process) plus a connected, started FlightApp;
+    no plan runs: the page is the operator."""
+    from groundstation.app.session import start_sim_flight
 
-    sim = SimVehicle(cfg, lockstep=False)
-    app = open_app(cfg, sim.link_source, sim.video_source, sim.clock, truth_fn=sim.current_truth)
-    try:
-        sim.start()
-        app.connect(timeout_s)
-        app.start()
-    except BaseException:
-        with contextlib.suppress(Exception):
-            app.stop()
-        sim.stop()
-        raise
-    return SimFlight(cfg, sim, app)
+    run, sim = start_sim_flight(cfg, lockstep=False)
+    return SimFlight(cfg, sim, run.app)
 
 
 @contextlib.contextmanager

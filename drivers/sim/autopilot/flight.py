@@ -10,8 +10,8 @@ world's TRUE thrust curve (``thrust_n = throttle * thrust_max_n``).
 from __future__ import annotations
 
 import enum
-import math
 import logging
+import math
 from dataclasses import dataclass, field
 from typing import Any
 
