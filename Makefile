@@ -30,6 +30,8 @@ chromium:
 	  DEBIAN_FRONTEND=noninteractive $(SUDO) apt-get install -y -qq chromium >/dev/null; }
 
 test: $(STAMP) chromium
+	$(VENV)/bin/ruff check groundstation drivers web tests benchmarks
+	$(VENV)/bin/mypy groundstation/core
 	$(PY) -m pytest $(PYTEST_ARGS)
 
 sim: $(STAMP)

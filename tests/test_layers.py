@@ -20,8 +20,21 @@ LAYERS = {
     "web": 4,
     "groundstation.cli": 5,
 }
-FORBIDDEN_IN_CORE = {"socket", "threading", "subprocess", "os", "time", "logging.handlers",
-                     "asyncio", "pymavlink", "mavsdk", "viser", "http", "urllib", "pathlib"}
+FORBIDDEN_IN_CORE = {
+    "socket",
+    "threading",
+    "subprocess",
+    "os",
+    "time",
+    "logging.handlers",
+    "asyncio",
+    "pymavlink",
+    "mavsdk",
+    "viser",
+    "http",
+    "urllib",
+    "pathlib",
+}
 
 
 def _layer_of(module: str) -> int | None:
@@ -88,4 +101,7 @@ def test_core_does_not_import_drivers_web_or_app():
     for mod, path in _modules():
         if mod.startswith("groundstation.core"):
             for imp in _imports(path):
-                assert not imp.startswith(("drivers", "web", "groundstation.app", "groundstation.cli")), (mod, imp)
+                assert not imp.startswith(("drivers", "web", "groundstation.app", "groundstation.cli")), (
+                    mod,
+                    imp,
+                )

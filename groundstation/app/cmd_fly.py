@@ -9,12 +9,11 @@ import sys
 import threading
 from pathlib import Path
 
-from groundstation.app.cmd_sim import add_common, parse_web, raise_priority, run_dir, summary_text
+from groundstation.app.cmd_sim import add_common, finish_report, parse_web, raise_priority, run_dir
 from groundstation.app.fsm import AIRBORNE, FlightState
 from groundstation.app.plan import Plan
-from groundstation.app.report import ExitReason
 from groundstation.app.requests import Request, RequestKind
-from groundstation.cli import EXIT_FAILED, EXIT_NO_LINK, EXIT_OK, EXIT_PREFLIGHT, EXIT_USAGE
+from groundstation.cli import EXIT_NO_LINK, EXIT_OK, EXIT_PREFLIGHT, EXIT_USAGE
 from groundstation.config import load_config
 
 HELP = """commands: arm | disarm [force] | takeoff [HEIGHT_M] | engage [override] | disengage |
@@ -22,16 +21,20 @@ HELP = """commands: arm | disarm [force] | takeoff [HEIGHT_M] | engage [override
 
 
 def register(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--vehicle", required=True, help="MAVLink connection, e.g. udpin:0.0.0.0:14550, "
-                   "tcp:127.0.0.1:5760, /dev/ttyUSB0,57600")
+    p.add_argument(
+        "--vehicle",
+        required=True,
+        help="MAVLink connection, e.g. udpin:0.0.0.0:14550, tcp:127.0.0.1:5760, /dev/ttyUSB0,57600",
+    )
     p.add_argument("--video", required=True, help="camera: device index, /dev/videoN, file, rtsp/http URL")
     p.add_argument("--config", type=Path, help="configuration TOML (defaults otherwise)")
     p.add_argument("--camera", type=Path, help="camera calibration TOML (camera.file)")
     p.add_argument("--autopilot", choices=["ardupilot", "px4"], help="driver (link.autopilot)")
     add_common(p)
     p.add_argument("--no-web", action="store_true", help="no dashboard")
-    p.add_argument("--plan", help="'auto' (arm, take off, engage, follow, land) or a plan TOML "
-                   "with a [flight] table")
+    p.add_argument(
+        "--plan", help="'auto' (arm, take off, engage, follow, land) or a plan TOML with a [flight] table"
+    )
     p.add_argument("--duration", type=float, help="with --plan: stop after this many seconds")
 
 
@@ -46,15 +49,24 @@ def _parse(line: str) -> Request | str | None:
         if w == "disarm":
             return Request(RequestKind.DISARM, override="force" in args, source="terminal")
         if w == "takeoff":
-            return Request(RequestKind.TAKEOFF, {"height_m": float(args[0])} if args else {}, source="terminal")
+            return Request(
+                RequestKind.TAKEOFF, {"height_m": float(args[0])} if args else {}, source="terminal"
+            )
         if w == "engage":
             return Request(RequestKind.ENGAGE, override="override" in args, source="terminal")
         if w == "gains":
-            return Request(RequestKind.SET_GAINS, {"kp": float(args[0]), "kd": float(args[1])},
-                           override="override" in args, source="terminal")
+            return Request(
+                RequestKind.SET_GAINS,
+                {"kp": float(args[0]), "kd": float(args[1])},
+                override="override" in args,
+                source="terminal",
+            )
         if w == "setpoints":
-            return Request(RequestKind.SET_SETPOINTS, {"omega_star": float(args[0]),
-                                                       "v_star_mps": float(args[1])}, source="terminal")
+            return Request(
+                RequestKind.SET_SETPOINTS,
+                {"omega_star": float(args[0]), "v_star_mps": float(args[1])},
+                source="terminal",
+            )
     except (IndexError, ValueError):
         return f"bad arguments for {w!r}\n{HELP}"
     if w in ("status", "quit", "help"):
@@ -77,9 +89,12 @@ def _terminal(app: object, stop: threading.Event) -> None:
             s = app.snapshot()  # type: ignore[attr-defined]
             if s is not None:
                 est = s.estimate
-                print(f"{s.state.value} ({s.state_reason}); mode {s.vehicle_mode.value if s.vehicle_mode else '-'}"
-                      f", armed {s.armed}; d {est.d_m if est else float('nan'):.2f} m; "
-                      f"heartbeat {s.link.heartbeat_age_s:.1f} s; video {s.video.fps:.1f} fps")
+                mode = s.vehicle_mode.value if s.vehicle_mode else "-"
+                print(
+                    f"{s.state.value} ({s.state_reason}); mode {mode}"
+                    f", armed {s.armed}; d {est.d_m if est else float('nan'):.2f} m; "
+                    f"heartbeat {s.link.heartbeat_age_s:.1f} s; video {s.video.fps:.1f} fps"
+                )
         elif isinstance(cmd, str):
             print(cmd)
         else:
@@ -141,14 +156,8 @@ def run(args: argparse.Namespace) -> int:
             threading.Thread(target=_terminal, args=(app, stop), daemon=True).start()
             stop.wait()
             return EXIT_OK
-        reason = run_.run_realtime(args.duration or 3600.0, stop)
-        rep = run_.report()
-        if log_dir is not None:
-            rep["log_dir"] = str(log_dir)
-        print(summary_text(rep))
-        if args.report:
-            args.report.write_text(json.dumps(rep, indent=2))
-        return EXIT_OK if reason is ExitReason.COMPLETED else EXIT_FAILED
+        run_.run_realtime(args.duration or 3600.0, stop)
+        return finish_report(run_.report(), log_dir, args.report)
     finally:
         signal.signal(signal.SIGINT, old)
         if app.fsm.state in AIRBORNE and app.fsm.state is not FlightState.LANDING:

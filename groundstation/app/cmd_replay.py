@@ -12,8 +12,14 @@ from groundstation.app.replay import replay
 
 def register(p: argparse.ArgumentParser) -> None:
     p.add_argument("logdir", type=Path, help="a flight log folder (from fly/sim --log-dir)")
-    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
-                   help="override a config value (dotted key), e.g. control.kp=3.0")
+    p.add_argument(
+        "--set",
+        dest="overrides",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="override a config value (dotted key), e.g. control.kp=3.0",
+    )
     p.add_argument("--report", type=Path, help="write the replay summary as JSON here")
 
 
@@ -24,9 +30,13 @@ def run(args: argparse.Namespace) -> int:
     res = replay(args.logdir, args.overrides)
     summary = res.summary()
     verdict = "exact" if res.exact else ("differs" if args.overrides else "DIFFERS (unexpected)")
-    print(f"replayed {res.ticks} loop ticks, {res.frames} frames: {res.commands} commands and "
-          f"{res.estimates} estimates compared -> {verdict}")
-    print(f"  max |Δ command| = {res.command_max_abs_diff:.3g}, max |Δ d| = {res.estimate_max_abs_diff:.3g} m")
+    print(
+        f"replayed {res.ticks} loop ticks, {res.frames} frames: {res.commands} commands and "
+        f"{res.estimates} estimates compared -> {verdict}"
+    )
+    print(
+        f"  max |Δ command| = {res.command_max_abs_diff:.3g}, max |Δ d| = {res.estimate_max_abs_diff:.3g} m"
+    )
     if args.report:
         args.report.write_text(json.dumps(summary, indent=2))
     return 0 if (res.exact or args.overrides) else 1

@@ -91,6 +91,19 @@ def summary_text(rep: dict) -> str:
     return "\n".join(lines)
 
 
+def finish_report(rep: dict, log_dir: Path | None, report_path: Path | None) -> int:
+    """Print the summary, write the report JSON; the exit code of the run."""
+    if log_dir is not None:
+        rep["log_dir"] = str(log_dir)
+    print(summary_text(rep), flush=True)
+    if report_path:
+        report_path.parent.mkdir(parents=True, exist_ok=True)
+        report_path.write_text(json.dumps(rep, indent=2))
+    if rep["exit_reason"] == ExitReason.INTERRUPTED.value:
+        return 130
+    return 0 if rep["exit_reason"] in OK_EXITS and not rep["collided"] else 1
+
+
 def run(args: argparse.Namespace) -> int:
     overrides = list(args.overrides)
     if args.seed is not None:
@@ -104,6 +117,10 @@ def run(args: argparse.Namespace) -> int:
     stop = threading.Event()
 
     def on_ready(app: object) -> None:
+        if not args.lockstep:  # let the live checks (rates, clock sync, video) come in
+            deadline = time.monotonic() + 5.0
+            while time.monotonic() < deadline and not app.preflight.ok:  # type: ignore[attr-defined]
+                time.sleep(0.1)
         print(app.preflight.text(), flush=True)  # type: ignore[attr-defined]
         if not headless:
             from web import start_dashboard
@@ -120,18 +137,12 @@ def run(args: argparse.Namespace) -> int:
     try:
         rep, run_, sim = fly_sim(cfg, lockstep=args.lockstep, log_dir=log_dir, duration_s=args.duration,
                                  scenario=cfg.name, on_ready=on_ready, stop=stop)
-        if log_dir is not None:
-            rep["log_dir"] = str(log_dir)
-        print(summary_text(rep), flush=True)
-        if args.report:
-            args.report.parent.mkdir(parents=True, exist_ok=True)
-            args.report.write_text(json.dumps(rep, indent=2))
+        code = finish_report(rep, log_dir, args.report)
         if "d" in dash and not stop.is_set():
             print("flight finished; dashboard still up at", dash["d"].url, "- Ctrl-C to quit", flush=True)
             while not stop.is_set():
                 stop.wait(0.5)
-        code = 0 if rep["exit_reason"] in OK_EXITS and not rep["collided"] else 1
-        return 130 if rep["exit_reason"] == ExitReason.INTERRUPTED.value else code
+        return code
     finally:
         signal.signal(signal.SIGINT, old)
         if "d" in dash:

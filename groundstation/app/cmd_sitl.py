@@ -15,7 +15,6 @@ failure or Ctrl-C.
 from __future__ import annotations
 
 import argparse
-import json
 import logging
 import os
 import signal
@@ -29,14 +28,13 @@ from typing import Any
 from drivers.clock import MonotonicClock
 from drivers.sitl.process import DEFAULT_PARM, SitlError
 from drivers.sitl.stack import SitlStack, SitlStackOptions
-from groundstation.app.cmd_sim import add_common, parse_web, run_dir, summary_text
+from groundstation.app.cmd_sim import add_common, finish_report, parse_web, run_dir
 from groundstation.app.fsm import FlightState
 from groundstation.app.plan import Plan, PlanStep
 from groundstation.app.report import ExitReason, TruthPoint
 from groundstation.app.session import FlightRun, open_app, plan_duration_s, truth_point
 from groundstation.config import ConfigError, load_scenario
 from groundstation.config.root import scenario_path
-from groundstation.config.sections import SlopeMode
 from groundstation.ports import LinkError
 
 log = logging.getLogger(__name__)
@@ -171,8 +169,7 @@ class SitlRun:
         plan = Plan(cfg.flight, ready_timeout_s=READY_TIMEOUT_S)
         self.run = run = FlightRun(app, cfg, cfg.name, sim=SitlVehicle(stack),
                                    plan=plan, on_tick=lambda a: _end_plan_when_disarmed(a, plan))
-        if cfg.control.slope_mode is SlopeMode.KNOWN:
-            app.pipeline.known_normal_fn = lambda: stack.truth().normal_ned  # type: ignore[union-attr]
+        app.pipeline.truth_fn = stack.truth  # KNOWN slope mode, the rangefinder baseline
         app.connect(cfg.link.connect_timeout_s)
         app.start()
         if on_ready is not None:
@@ -261,14 +258,7 @@ def run(args: argparse.Namespace) -> int:
         except LinkError as exc:
             print(f"link to SITL: {exc}", file=sys.stderr)
             return EXIT_NO_LINK
-        if log_dir is not None:
-            rep["log_dir"] = str(log_dir)
-        print(summary_text(rep), flush=True)
-        if args.report:
-            args.report.parent.mkdir(parents=True, exist_ok=True)
-            args.report.write_text(json.dumps(rep, indent=2))
-        code = 0 if rep["exit_reason"] in OK_EXITS and not rep["collided"] else 1
-        return 130 if rep["exit_reason"] == ExitReason.INTERRUPTED.value else code
+        return finish_report(rep, log_dir, args.report)
     finally:
         signal.signal(signal.SIGINT, old)
         if "d" in dash:

@@ -56,6 +56,8 @@ class FlightApp:
         self.lockstep = lockstep
         self.truth_fn = truth_fn
         t0 = clock.now()
+        self.t_start_s = t0
+        """ground time the application started (reports give times relative to it)"""
         self.fsm = Fsm(t0)
         self.supervisor = Supervisor(cfg, self.fsm, self._emit)
         self.pipeline = Pipeline(cfg)

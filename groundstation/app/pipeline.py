@@ -20,7 +20,8 @@ import numpy as np
 from groundstation.app.supervisor import CommandMode
 from groundstation.app.vision import build_vision
 from groundstation.config import Config
-from groundstation.config.sections import SlopeMode
+from groundstation.config.sections import HeightLaw, SlopeMode
+from groundstation.core.baselines import LinearFlowRegulator, RangefinderPD
 from groundstation.core.control import (
     GRAVITY_MPS2,
     ControlInput,
@@ -32,7 +33,7 @@ from groundstation.core.control import (
     limit_thrust_vector,
     velocity_hold_thrust_vector,
 )
-from groundstation.core.frames import quat_to_rot, yaw_of
+from groundstation.core.frames import frame_from_normal_and_heading, quat_to_rot, yaw_of
 from groundstation.core.theory import lyapunov
 from groundstation.core.thrust import (
     AccelBias,
@@ -61,18 +62,33 @@ class Pipeline:
         self.hover_thrust_n = self.mass_kg * GRAVITY_MPS2
         self.vision = build_vision(cfg)
         c = cfg.control
-        self.limits = ControlLimits(np.radians(c.tilt_max_deg), c.thrust_min_ratio * self.hover_thrust_n,
-                                    c.thrust_max_ratio * self.hover_thrust_n)
-        self.controller = TerrainFollowingController(ControllerConfig(
-            mass_kg=self.mass_kg, kp=c.kp, kd=c.kd, k_vel_per_s=c.k_vel_per_s,
-            k_vel_int_per_s2=c.k_vel_int_per_s2, limits=self.limits))
+        self.limits = ControlLimits(
+            np.radians(c.tilt_max_deg),
+            c.thrust_min_ratio * self.hover_thrust_n,
+            c.thrust_max_ratio * self.hover_thrust_n,
+        )
+        law = {
+            HeightLaw.HERISSE: TerrainFollowingController,
+            HeightLaw.LINEAR_FLOW: LinearFlowRegulator,
+            HeightLaw.RANGEFINDER: RangefinderPD,
+        }[c.law]
+        self.controller = law(
+            ControllerConfig(
+                mass_kg=self.mass_kg,
+                kp=c.kp,
+                kd=c.kd,
+                k_vel_per_s=c.k_vel_per_s,
+                k_vel_int_per_s2=c.k_vel_int_per_s2,
+                limits=self.limits,
+            )
+        )
+        self.truth_fn: Any = None
+        """simulation only: the truth now (the ideal-rangefinder baseline, the KNOWN slope mode)"""
         self.course_ned = np.array([np.cos(np.radians(c.course_deg)), np.sin(np.radians(c.course_deg)), 0.0])
         self.hover_cfg = HoverEstimatorConfig(time_constant_s=1.0)
         self.hover = HoverEstimate(0.4)
         self.accel_bias = AccelBias()
         self.yaw_hold_rad: float | None = None
-        self.known_normal_fn: Any = None
-        """KNOWN slope mode (simulation): callable returning the true normal now"""
         # latest values and ages
         self.last_attitude_recv_s = NEVER
         self.last_frame_recv_s = NEVER
@@ -177,8 +193,9 @@ class Pipeline:
         if self.last_attitude_q is not None:
             R = quat_to_rot(self.last_attitude_q)
             tilt = float(np.arccos(np.clip(R[2, 2], -1, 1)))
-        self.hover = update_hover_estimate(self.hover, self.hover_cfg, s.t_meas_s, throttle,
-                                           float(s.accel_frd[2]), tilt)
+        self.hover = update_hover_estimate(
+            self.hover, self.hover_cfg, s.t_meas_s, throttle, float(s.accel_frd[2]), tilt
+        )
 
     @property
     def height_above_start_m(self) -> float | None:
@@ -245,16 +262,32 @@ class Pipeline:
             self.controller.config = _with_gains(self.controller.config, sup.kp, sup.kd)
             R_t, w_t = self._target_frame(est)
             v_now = np.asarray(v, dtype=float)
-            inp = ControlInput(t_s=t_s, w_t=w_t, v_ned=v_now, R_ned_t=R_t, hover_thrust_n=self.hover_thrust_n)
-            ref = Reference(omega_star=sup.omega_star, v_star_mps=sup.v_star_mps, yaw_rad=yaw,
-                            course_ned=self.course_ned)
+            d_true = d_dot = None
+            if self.cfg.control.law is HeightLaw.RANGEFINDER and self.truth_fn is not None:
+                tr = self.truth_fn()
+                d_true = float(tr.clearance_m)
+                d_dot = -float(np.asarray(tr.normal_ned) @ np.asarray(tr.v_ned))
+            inp = ControlInput(
+                t_s=t_s,
+                w_t=w_t,
+                v_ned=v_now,
+                R_ned_t=R_t,
+                hover_thrust_n=self.hover_thrust_n,
+                clearance_m=d_true,
+                clearance_rate_mps=d_dot,
+            )
+            ref = Reference(
+                omega_star=sup.omega_star, v_star_mps=sup.v_star_mps, yaw_rad=yaw, course_ned=self.course_ned
+            )
             return self._sent(self.controller.step(inp, ref))
         if v is None:
             return self._hold(t_s, yaw, None)
         if mode is CommandMode.HOLD_LEVEL:
             return self._hold(t_s, yaw, np.zeros(3))
         if mode is CommandMode.CLIMB:
-            target = sup.v_star_mps * self.course_ned + np.array([0.0, 0.0, -self.cfg.failsafe.climb_rate_mps])
+            target = sup.v_star_mps * self.course_ned + np.array(
+                [0.0, 0.0, -self.cfg.failsafe.climb_rate_mps]
+            )
             return self._hold(t_s, yaw, target)
         if mode is CommandMode.RAMP:
             return self._hold(t_s, yaw, np.array([0.0, 0.0, -self.cfg.flight.takeoff_climb_mps]))
@@ -266,10 +299,8 @@ class Pipeline:
             w = getattr(est, "w_window_ned", None)
             w = np.asarray(est.w_ned if w is None else w, dtype=float)
             return np.eye(3), w
-        if mode is SlopeMode.KNOWN and self.known_normal_fn is not None:
-            from groundstation.core.frames import frame_from_normal_and_heading
-
-            R_t = frame_from_normal_and_heading(self.known_normal_fn(), self.course_ned)
+        if mode is SlopeMode.KNOWN and self.truth_fn is not None:
+            R_t = frame_from_normal_and_heading(np.asarray(self.truth_fn().normal_ned), self.course_ned)
             return R_t, R_t.T @ np.asarray(est.w_ned, dtype=float)
         return np.asarray(est.R_ned_t, dtype=float), np.asarray(est.w_t, dtype=float)
 
@@ -279,8 +310,9 @@ class Pipeline:
         if v is None or v_target is None:
             u = np.array([0.0, 0.0, self.hover_thrust_n])
         else:
-            u = velocity_hold_thrust_vector(v, v_target, self.cfg.flight.hold_k_vel_per_s,
-                                            self.mass_kg, self.hover_thrust_n)
+            u = velocity_hold_thrust_vector(
+                v, v_target, self.cfg.flight.hold_k_vel_per_s, self.mass_kg, self.hover_thrust_n
+            )
         u, active = limit_thrust_vector(u, self.limits)
         q, T = attitude_from_thrust_vector(u, yaw)
         return self._sent(AttitudeCommand(t_s=t_s, q_ned_frd=q, thrust_n=T, saturated=active))
@@ -299,8 +331,20 @@ class Pipeline:
         est = self.latest_estimate
         if est is None:
             return {}
-        keys = ("t_s", "d_m", "d_sigma_m", "d_dot_mps", "w_ned", "w_t", "normal_ned", "slope_rad",
-                "nis", "valid", "w_window_ned", "v_ned")
+        keys = (
+            "t_s",
+            "d_m",
+            "d_sigma_m",
+            "d_dot_mps",
+            "w_ned",
+            "w_t",
+            "normal_ned",
+            "slope_rad",
+            "nis",
+            "valid",
+            "w_window_ned",
+            "v_ned",
+        )
         return {k: getattr(est, k) for k in keys if hasattr(est, k)} | {"hover_throttle": self.hover_throttle}
 
 

@@ -102,7 +102,7 @@ def run_parameter_checks(link: VehicleLink, ident: VehicleIdentity, cfg: Config)
         checks.append(Check("angle limit", am is not None and am >= need,
                             f"ANGLE_MAX = {am} cdeg (control.tilt_max_deg needs >= {need:.0f})"))
     for w in setup.warnings:
-        checks.append(Check("vehicle warning", True, w, critical=False))
+        checks.append(Check("vehicle warning", False, w, critical=False))
     return PreflightReport(checks=tuple(checks), hover_throttle=float(cfg.vehicle.hover_throttle or hover))
 
 
@@ -124,7 +124,7 @@ def live_checks(report: PreflightReport, health: LinkHealth, video: VideoHealth,
         Check("IMU rate", imu >= need * imu_req, f"{imu:.1f} Hz (requested {imu_req:g})"),
         Check("clock sync", health.clock_offset_s is not None,
               "offset unknown" if health.clock_offset_s is None else
-              f"offset {health.clock_offset_s * 1e3:.1f} ms, RTT "
+              f"offset {health.clock_offset_s:.3f} s, RTT "
               f"{(health.rtt_s or 0) * 1e3:.1f} ms"),
         Check("velocity source", vel_age < 1.0,
               f"last velocity {vel_age:.1f} s ago" if vel_age < 1e6 else "no velocity received"),

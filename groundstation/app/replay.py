@@ -52,9 +52,15 @@ class ReplayResult:
         return self.command_max_abs_diff == 0.0 and self.estimate_max_abs_diff == 0.0
 
     def summary(self) -> dict[str, Any]:
-        return {"ticks": self.ticks, "frames": self.frames, "commands": self.commands,
-                "estimates": self.estimates, "command_max_abs_diff": self.command_max_abs_diff,
-                "estimate_max_abs_diff": self.estimate_max_abs_diff, "exact": self.exact}
+        return {
+            "ticks": self.ticks,
+            "frames": self.frames,
+            "commands": self.commands,
+            "estimates": self.estimates,
+            "command_max_abs_diff": self.command_max_abs_diff,
+            "estimate_max_abs_diff": self.estimate_max_abs_diff,
+            "exact": self.exact,
+        }
 
 
 class _Frames:
@@ -99,8 +105,11 @@ def replay(folder: str | Path, overrides: list[str] | None = None, cfg: Config |
     cfg = cfg or load_config(folder / "config.toml", overrides or [])
     # set-points and gains come from the log (the operator may have changed them in flight),
     # except those the replay's configuration changes
-    changed = {k for k in ("kp", "kd", "omega_star", "v_star_mps")
-               if getattr(cfg.control, k) != getattr(recorded.control, k)}
+    changed = {
+        k
+        for k in ("kp", "kd", "omega_star", "v_star_mps")
+        if getattr(cfg.control, k) != getattr(recorded.control, k)
+    }
     records = read_signals(folder)
     frames = _Frames(folder)
     pipe = Pipeline(cfg)
@@ -124,11 +133,19 @@ def replay(folder: str | Path, overrides: list[str] | None = None, cfg: Config |
                         res.frames += 1
                 mode = CommandMode(rec["mode"])
                 pipe.yaw_hold_rad = rec.get("yaw_hold")
-                sp = _Setpoints(*[getattr(cfg.control, k) if k in changed else rec[k]
-                                  for k in ("kp", "kd", "omega_star", "v_star_mps")])
+                sp = _Setpoints(
+                    *[
+                        getattr(cfg.control, k) if k in changed else rec[k]
+                        for k in ("kp", "kd", "omega_star", "v_star_mps")
+                    ]
+                )
                 if rec.get("commanded"):
                     cmd = pipe.command(t, mode, sp)
-                    pending_cmd = None if cmd is None else {"t": t, "q": cmd.q_ned_frd.tolist(), "thrust_n": cmd.thrust_n}
+                    pending_cmd = (
+                        None
+                        if cmd is None
+                        else {"t": t, "q": cmd.q_ned_frd.tolist(), "thrust_n": cmd.thrust_n}
+                    )
                     if pending_cmd is not None:
                         res.replayed_commands.append(pending_cmd)
                 elif mode is not last_mode:
@@ -146,11 +163,12 @@ def replay(folder: str | Path, overrides: list[str] | None = None, cfg: Config |
     return res
 
 
-def _compare_following(records: list[dict[str, Any]], i: int, pipe: Pipeline,
-                       cmd: dict[str, Any] | None, res: ReplayResult) -> None:
+def _compare_following(
+    records: list[dict[str, Any]], i: int, pipe: Pipeline, cmd: dict[str, Any] | None, res: ReplayResult
+) -> None:
     """Compare with the estimate/command records the live loop wrote right after tick ``i``."""
     t = records[i]["t"]
-    for rec in records[i + 1:i + 8]:
+    for rec in records[i + 1 : i + 8]:
         if rec["type"] == "tick" or rec["t"] != t:
             break
         if rec["type"] == "command":
@@ -158,11 +176,15 @@ def _compare_following(records: list[dict[str, Any]], i: int, pipe: Pipeline,
             if cmd is None:
                 res.command_max_abs_diff = math.inf
             else:
-                res.command_max_abs_diff = max(res.command_max_abs_diff, _diff(rec["q"], cmd["q"]),
-                                               abs(rec["thrust_n"] - cmd["thrust_n"]))
+                res.command_max_abs_diff = max(
+                    res.command_max_abs_diff,
+                    _diff(rec["q"], cmd["q"]),
+                    abs(rec["thrust_n"] - cmd["thrust_n"]),
+                )
         elif rec["type"] == "estimate" and "d_m" in rec:
             res.estimates += 1
             est = pipe.latest_estimate
             d = None if est is None else float(est.d_m)
-            res.estimate_max_abs_diff = max(res.estimate_max_abs_diff,
-                                            math.inf if d is None else abs(d - rec["d_m"]))
+            res.estimate_max_abs_diff = max(
+                res.estimate_max_abs_diff, math.inf if d is None else abs(d - rec["d_m"])
+            )

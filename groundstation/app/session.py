@@ -86,8 +86,7 @@ class SimVehicle:
             self.emulator = make_emulator(self.world, cfg, emu_end)
             self.runner = SimRunner(self.world, self.emulator, self._on_frame)
             self.clock: Clock = CooperativeClock(RunnerClock(self.runner))
-            self.video = InProcessVideoSource(self.clock.sleep, self.clock.now,
-                                              stall_s=cfg.video.stall_s)
+            self.video = InProcessVideoSource(self.clock.sleep, self.clock.now, stall_s=cfg.video.stall_s)
             self.link_source: Any = gs_end
             self.video_source: Any = self.video
             self.hover_throttle_true = float(self.world.hover_throttle)
@@ -95,8 +94,13 @@ class SimVehicle:
             self._cfg_dir = tempfile.TemporaryDirectory(prefix="gs-sim-")
             cfg_file = Path(self._cfg_dir.name) / "scenario.toml"
             cfg_file.write_text(toml_dumps(to_dict(cfg)))
-            self.child = ChildProcess("drivers.sim.serve", ["--scenario", str(cfg_file)],
-                                      name="simulator", log_dir=log_dir, log_name="simulator.log")
+            self.child = ChildProcess(
+                "drivers.sim.serve",
+                ["--scenario", str(cfg_file)],
+                name="simulator",
+                log_dir=log_dir,
+                log_name="simulator.log",
+            )
             self.clock = MonotonicClock()
 
     def start(self) -> None:
@@ -150,7 +154,8 @@ class SimVehicle:
     def collision(self) -> dict[str, Any] | None:
         if self.child is not None:
             return (self.child.status or {}).get("collision") or (
-                None if self.child.collision is None else {"t_s": self.child.collision.t_mono_s})
+                None if self.child.collision is None else {"t_s": self.child.collision.t_mono_s}
+            )
         col = self.world.collision if self.world is not None else None
         return None if col is None else {"t_s": col.t_s, "reason": col.reason, "speed_mps": col.speed_mps}
 
@@ -162,8 +167,13 @@ class SimVehicle:
 
 
 def truth_point(t_s: float, tr: Any) -> TruthPoint:
-    return TruthPoint(t_s, float(tr.clearance_m), tuple(map(float, tr.normal_ned)),
-                      tuple(map(float, tr.p_ned)), bool(tr.collided))
+    return TruthPoint(
+        t_s,
+        float(tr.clearance_m),
+        tuple(map(float, tr.normal_ned)),
+        tuple(map(float, tr.p_ned)),
+        bool(tr.collided),
+    )
 
 
 class TruthSource(Protocol):
@@ -186,8 +196,16 @@ class TruthSource(Protocol):
     def frames_dropped(self) -> int: ...
 
 
-def open_app(cfg: Config, link_source: Any, video_source: Any, clock: Clock, *, lockstep: bool = False,
-             log_dir: Path | None = None, truth_fn: Callable[[], Any] | None = None) -> FlightApp:
+def open_app(
+    cfg: Config,
+    link_source: Any,
+    video_source: Any,
+    clock: Clock,
+    *,
+    lockstep: bool = False,
+    log_dir: Path | None = None,
+    truth_fn: Callable[[], Any] | None = None,
+) -> FlightApp:
     """A FlightApp (not yet connected) for a link URL/transport and a video source/URL."""
     link = make_link(cfg, link_source, clock, threaded=not lockstep)
     video = video_source if not isinstance(video_source, str | int) else make_video(video_source, clock, cfg)
@@ -221,9 +239,16 @@ class FlightRun:
         if self._armed_at is None and app.fsm.state is FlightState.ARMED:
             self._armed_at = len(app.fsm.transitions)
         disarmed = self._armed_at is not None and any(
-            tr.new is FlightState.DISARMED for tr in app.fsm.transitions[self._armed_at:])
-        req = self.plan.step(app.clock.now(), app.fsm.state, len(sup.failsafes),
-                             app.pipeline.distance_since_engage_m, last, disarmed)
+            tr.new is FlightState.DISARMED for tr in app.fsm.transitions[self._armed_at :]
+        )
+        req = self.plan.step(
+            app.clock.now(),
+            app.fsm.state,
+            len(sup.failsafes),
+            app.pipeline.distance_since_engage_m,
+            last,
+            disarmed,
+        )
         if req is not None:
             res = app.request(Request(req.kind, req.values, req.override, source="plan"))
             if not res.accepted:
@@ -282,7 +307,9 @@ class FlightRun:
         for tr in self.app.fsm.transitions:
             if tr.new is FlightState.FOLLOWING and start is None:
                 start = tr.t_s
-            elif tr.old is FlightState.FOLLOWING and tr.new is not FlightState.FOLLOWING and start is not None:
+            elif (
+                tr.old is FlightState.FOLLOWING and tr.new is not FlightState.FOLLOWING and start is not None
+            ):
                 spans.append((start, tr.t_s))
                 start = None
         if start is not None:
@@ -304,49 +331,84 @@ class FlightRun:
         sup = app.supervisor
         truth = self.sim.truth_points() if self.sim is not None else []
         lat = app.pipeline.video_latency_s
-        extra = {"transitions": [{"t_s": tr.t_s, "from": tr.old.value, "to": tr.new.value,
-                                  "reason": tr.reason} for tr in app.fsm.transitions],
-                 "plan_detail": self.plan.detail if self.plan else "",
-                 "hover_throttle_final": app.pipeline.hover_throttle,
-                 "commands_sent": app.stats.commands_sent}
+        extra = {
+            "transitions": [
+                {
+                    "t_s": round(tr.t_s - app.t_start_s, 3),
+                    "from": tr.old.value,
+                    "to": tr.new.value,
+                    "reason": tr.reason,
+                }
+                for tr in app.fsm.transitions
+            ],
+            "plan_detail": self.plan.detail if self.plan else "",
+            "hover_throttle_final": app.pipeline.hover_throttle,
+            "commands_sent": app.stats.commands_sent,
+        }
         if self.sim is not None:
             extra["hover_throttle_true"] = self.sim.hover_throttle_true
             extra["collision"] = self.sim.collision
             extra["frames_dropped_sim"] = self.sim.frames_dropped
         return build_report(
-            self.cfg, scenario=self.scenario, truth=truth, following=self.following_spans(),
+            self.cfg,
+            scenario=self.scenario,
+            truth=truth,
+            following=self.following_spans(),
             window_axis_at=self._window_axis,
-            failsafes=[{"t_s": f.t_s, "kind": f.kind.value, "action": f.action, "reason": f.reason}
-                       for f in sup.failsafes],
+            failsafes=[
+                {
+                    "t_s": round(f.t_s - app.t_start_s, 3),
+                    "kind": f.kind.value,
+                    "action": f.action,
+                    "reason": f.reason,
+                }
+                for f in sup.failsafes
+            ],
             exit_reason=self.exit_reason or ExitReason.COMPLETED,
             frames_processed=app.stats.frames_processed,
             frames_dropped=app.video.health().dropped + app.stats.frames_skipped,
-            loop_ms=app.stats.loop_ms, kp=sup.kp, kd=sup.kd, omega_star=sup.omega_star,
-            v_star_mps=sup.v_star_mps, video_latency_s=lat, imu_rate_hz=self.cfg.link.imu_rate_hz,
-            extra=extra)
+            loop_ms=app.stats.loop_ms,
+            kp=sup.kp,
+            kd=sup.kd,
+            omega_star=sup.omega_star,
+            v_star_mps=sup.v_star_mps,
+            video_latency_s=lat,
+            imu_rate_hz=self.cfg.link.imu_rate_hz,
+            extra=extra,
+        )
 
 
 def plan_duration_s(cfg: Config) -> float:
     """A generous upper bound on a scripted flight's duration."""
     f = cfg.flight
-    return (f.arm_timeout_s + f.takeoff_timeout_s + f.settle_s + f.follow_time_s + f.land_timeout_s
-            + 10.0)
+    return f.arm_timeout_s + f.takeoff_timeout_s + f.settle_s + f.follow_time_s + f.land_timeout_s + 10.0
 
 
-def start_sim_flight(cfg: Config, *, lockstep: bool, log_dir: Path | None = None,
-                     scenario: str | None = None,
-                     on_tick: Callable[[FlightApp], None] | None = None) -> tuple[FlightRun, SimVehicle]:
+def start_sim_flight(
+    cfg: Config,
+    *,
+    lockstep: bool,
+    log_dir: Path | None = None,
+    scenario: str | None = None,
+    on_tick: Callable[[FlightApp], None] | None = None,
+) -> tuple[FlightRun, SimVehicle]:
     """The simulated vehicle and a connected FlightApp with the scripted plan, not yet flying."""
     sim = SimVehicle(cfg, lockstep=lockstep, log_dir=log_dir)
     sim.start()
     try:
-        app = open_app(cfg, sim.link_source, sim.video_source, sim.clock, lockstep=lockstep,
-                       log_dir=log_dir, truth_fn=sim.current_truth)
+        app = open_app(
+            cfg,
+            sim.link_source,
+            sim.video_source,
+            sim.clock,
+            lockstep=lockstep,
+            log_dir=log_dir,
+            truth_fn=sim.current_truth,
+        )
     except BaseException:
         sim.stop()
         raise
-    if cfg.control.slope_mode is SlopeMode.KNOWN:
-        app.pipeline.known_normal_fn = lambda: np.asarray(sim.current_truth().normal_ned)
+    app.pipeline.truth_fn = sim.current_truth  # KNOWN slope mode, the rangefinder baseline
     run = FlightRun(app, cfg, scenario or cfg.name, sim=sim, plan=Plan(cfg.flight), on_tick=on_tick)
     try:
         app.connect(cfg.link.connect_timeout_s)
@@ -358,14 +420,20 @@ def start_sim_flight(cfg: Config, *, lockstep: bool, log_dir: Path | None = None
     return run, sim
 
 
-def fly_sim(cfg: Config, *, lockstep: bool, log_dir: Path | None = None, duration_s: float | None = None,
-            scenario: str | None = None, on_ready: Callable[[FlightApp], None] | None = None,
-            on_tick: Callable[[FlightApp], None] | None = None,
-            stop: threading.Event | None = None) -> tuple[dict[str, Any], FlightRun, SimVehicle]:
+def fly_sim(
+    cfg: Config,
+    *,
+    lockstep: bool,
+    log_dir: Path | None = None,
+    duration_s: float | None = None,
+    scenario: str | None = None,
+    on_ready: Callable[[FlightApp], None] | None = None,
+    on_tick: Callable[[FlightApp], None] | None = None,
+    stop: threading.Event | None = None,
+) -> tuple[dict[str, Any], FlightRun, SimVehicle]:
     """A whole scripted flight on the built-in simulator; returns (report, run, sim). The caller
     stops ``run.app`` and ``sim`` (see :func:`close_run`)."""
-    run, sim = start_sim_flight(cfg, lockstep=lockstep, log_dir=log_dir, scenario=scenario,
-                                on_tick=on_tick)
+    run, sim = start_sim_flight(cfg, lockstep=lockstep, log_dir=log_dir, scenario=scenario, on_tick=on_tick)
     if on_ready is not None:
         on_ready(run.app)
     limit = duration_s if duration_s is not None else plan_duration_s(cfg)

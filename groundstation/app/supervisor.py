@@ -139,12 +139,19 @@ class Supervisor:
             return RequestResult(False, f"nothing to abort in state {s.value}")
         if k is RequestKind.ARM:
             if s is not FlightState.READY:
-                why = "pre-flight checks have not passed" if s is FlightState.CONNECTED else f"state is {s.value}"
+                why = (
+                    "pre-flight checks have not passed"
+                    if s is FlightState.CONNECTED
+                    else f"state is {s.value}"
+                )
                 return RequestResult(False, f"cannot arm: {why}")
             self._arm_deadline = obs.t_s + self.cfg.flight.arm_timeout_s
             self._arm_next_try = obs.t_s
-            mode = (FlightMode.GUIDED if self.cfg.flight.takeoff_method is TakeoffMethod.GUIDED
-                    else FlightMode.GUIDED_NOGPS)
+            mode = (
+                FlightMode.GUIDED
+                if self.cfg.flight.takeoff_method is TakeoffMethod.GUIDED
+                else FlightMode.GUIDED_NOGPS
+            )
             self._set_mode(obs.t_s, mode, "arming")
             return RequestResult(True, "arming (retrying while the vehicle reports pre-arm failures)")
         if k is RequestKind.DISARM:
@@ -162,7 +169,11 @@ class Supervisor:
             self._takeoff_height = h
             if self.cfg.flight.takeoff_method is TakeoffMethod.GUIDED:
                 self._do(obs.t_s, Action(ActionKind.TAKEOFF, value=h, reason="operator take-off"))
-            self.fsm.go(obs.t_s, FlightState.TAKEOFF, f"take-off to {h:.2f} m ({self.cfg.flight.takeoff_method.value})")
+            self.fsm.go(
+                obs.t_s,
+                FlightState.TAKEOFF,
+                f"take-off to {h:.2f} m ({self.cfg.flight.takeoff_method.value})",
+            )
             return RequestResult(True, f"taking off to {h:.2f} m")
         if k is RequestKind.ENGAGE:
             if s is not FlightState.HOVER:
@@ -215,8 +226,12 @@ class Supervisor:
             if s in AIRBORNE or (s is FlightState.ABORTED and not self._land_after_link and not self._pilot):
                 # whatever we last sent may not have arrived: the vehicle's own GUID_TIMEOUT hold
                 # is in charge until the link returns, then LAND
-                self._failsafe(t, FailsafeKind.LINK_LOST, "stop commanding; LAND when the link returns",
-                               f"no heartbeat for {obs.heartbeat_age_s:.1f} s")
+                self._failsafe(
+                    t,
+                    FailsafeKind.LINK_LOST,
+                    "stop commanding; LAND when the link returns",
+                    f"no heartbeat for {obs.heartbeat_age_s:.1f} s",
+                )
                 self._land_after_link = True
                 self.fsm.go(t, FlightState.ABORTED, "link lost")
             elif s in (FlightState.CONNECTED, FlightState.READY):
@@ -231,8 +246,13 @@ class Supervisor:
         # the pilot's switch always wins
         if self._pilot_override(st, t) and s in AIRBORNE | {FlightState.ARMED}:
             self._pilot = True
-            self._failsafe(t, FailsafeKind.PILOT_OVERRIDE, "stop commanding",
-                           f"vehicle switched to {st.mode.value}, expected {self.expected_mode.value if self.expected_mode else '-'}")
+            self._failsafe(
+                t,
+                FailsafeKind.PILOT_OVERRIDE,
+                "stop commanding",
+                f"vehicle switched to {st.mode.value}, expected "
+                f"{self.expected_mode.value if self.expected_mode else '-'}",
+            )
             self.expected_mode = None
             self.engaged_at_s = None
             self.fsm.go(t, FlightState.ABORTED, f"pilot took over ({st.mode.value})")
@@ -240,7 +260,11 @@ class Supervisor:
 
         if not st.armed and s in AIRBORNE | {FlightState.ARMED, FlightState.ABORTED}:
             self.engaged_at_s = None
-            self.fsm.go(t, FlightState.DISARMED, "vehicle disarmed" + (" after landing" if s is FlightState.LANDING else ""))
+            self.fsm.go(
+                t,
+                FlightState.DISARMED,
+                "vehicle disarmed" + (" after landing" if s is FlightState.LANDING else ""),
+            )
             return CommandMode.NONE
 
         if s is FlightState.CONNECTED:
@@ -278,19 +302,29 @@ class Supervisor:
             return self._takeoff(obs)
         found = dict(detect_failsafes(self._safety_inputs(obs), self._limits()))
         if FailsafeKind.TELEMETRY_STALE in found:
-            self._failsafe(t, FailsafeKind.TELEMETRY_STALE, self._fallback_name(), found[FailsafeKind.TELEMETRY_STALE])
+            self._failsafe(
+                t, FailsafeKind.TELEMETRY_STALE, self._fallback_name(), found[FailsafeKind.TELEMETRY_STALE]
+            )
             self._fallback(t, fs.fallback_mode, "telemetry stale")
             return CommandMode.NONE
         video = found.get(FailsafeKind.VIDEO_STALE) or found.get(FailsafeKind.FLOW_QUALITY)
         if s is FlightState.FOLLOWING:
             if video:
-                kind = FailsafeKind.VIDEO_STALE if FailsafeKind.VIDEO_STALE in found else FailsafeKind.FLOW_QUALITY
+                kind = (
+                    FailsafeKind.VIDEO_STALE
+                    if FailsafeKind.VIDEO_STALE in found
+                    else FailsafeKind.FLOW_QUALITY
+                )
                 self._failsafe(t, kind, f"hold level {fs.hold_s:g} s, then {self._fallback_name()}", video)
                 self.fsm.go(t, FlightState.HOLD, video)
                 return CommandMode.HOLD_LEVEL
             danger = found.get(FailsafeKind.CLEARANCE_LOW) or found.get(FailsafeKind.LYAPUNOV_RISING)
             if danger:
-                kind = FailsafeKind.CLEARANCE_LOW if FailsafeKind.CLEARANCE_LOW in found else FailsafeKind.LYAPUNOV_RISING
+                kind = (
+                    FailsafeKind.CLEARANCE_LOW
+                    if FailsafeKind.CLEARANCE_LOW in found
+                    else FailsafeKind.LYAPUNOV_RISING
+                )
                 if fs.clearance_action is ClearanceAction.CLIMB:
                     self._failsafe(t, kind, f"climb at {fs.climb_rate_mps:g} m/s", danger)
                     self._climb_since = t
@@ -303,8 +337,11 @@ class Supervisor:
             return CommandMode.FOLLOW
         if s is FlightState.HOLD:
             if not video:
-                self.fsm.go(t, FlightState.FOLLOWING if self.engaged_at_s is not None else FlightState.HOVER,
-                            "flow back")
+                self.fsm.go(
+                    t,
+                    FlightState.FOLLOWING if self.engaged_at_s is not None else FlightState.HOVER,
+                    "flow back",
+                )
                 return CommandMode.FOLLOW if self.engaged_at_s is not None else CommandMode.HOLD_LEVEL
             if self.fsm.time_in_state(t) >= fs.hold_s:
                 self._fallback(t, fs.fallback_mode, f"video/flow not back after {fs.hold_s:g} s")
@@ -338,7 +375,9 @@ class Supervisor:
             self.prearm_reasons = ()
         if action.kind is ActionKind.SET_MODE and not accepted and action.mode is self.expected_mode:
             self.expected_mode = None
-            self.fsm.go(t_s, FlightState.ABORTED, f"vehicle refused mode {action.mode.value if action.mode else ''}")
+            self.fsm.go(
+                t_s, FlightState.ABORTED, f"vehicle refused mode {action.mode.value if action.mode else ''}"
+            )
         if action.kind is ActionKind.TAKEOFF and not accepted:
             self._fallback(t_s, FallbackMode.LAND, "take-off refused: " + "; ".join(reasons))
 
@@ -353,7 +392,11 @@ class Supervisor:
         if self.fsm.time_in_state(t) > self.cfg.flight.takeoff_timeout_s:
             self._fallback(t, FallbackMode.LAND, "take-off timed out")
             return CommandMode.NONE
-        return CommandMode.RAMP if self.cfg.flight.takeoff_method is TakeoffMethod.THRUST_RAMP else CommandMode.NONE
+        return (
+            CommandMode.RAMP
+            if self.cfg.flight.takeoff_method is TakeoffMethod.THRUST_RAMP
+            else CommandMode.NONE
+        )
 
     def _engage(self, t: float, reason: str) -> None:
         self.engaged_at_s = t
@@ -373,13 +416,21 @@ class Supervisor:
         excess = None
         if self.fsm.state is FlightState.FOLLOWING and self.lyap is not None and obs.lyapunov is not None:
             _, excess = self.lyap.update(obs.t_s, obs.lyapunov)
-        return SafetyInputs(obs.t_s, obs.frame_age_s, obs.valid_flow_age_s, obs.telemetry_age_s,
-                            obs.heartbeat_age_s,
-                            obs.clearance_m if self.fsm.state is FlightState.FOLLOWING else None, excess)
+        return SafetyInputs(
+            obs.t_s,
+            obs.frame_age_s,
+            obs.valid_flow_age_s,
+            obs.telemetry_age_s,
+            obs.heartbeat_age_s,
+            obs.clearance_m if self.fsm.state is FlightState.FOLLOWING else None,
+            excess,
+        )
 
     def _limits(self) -> SafetyLimits:
         f = self.cfg.failsafe
-        return SafetyLimits(f.video_stale_s, f.telemetry_stale_s, f.link_lost_s, f.d_min_m, f.lyapunov_rise_tol)
+        return SafetyLimits(
+            f.video_stale_s, f.telemetry_stale_s, f.link_lost_s, f.d_min_m, f.lyapunov_rise_tol
+        )
 
     def _pilot_override(self, st: VehicleStatus, t: float) -> bool:
         """A mode we did not ask for, once our own last mode change has shown in the heartbeat."""
@@ -411,8 +462,7 @@ class Supervisor:
     def _fallback_name(self) -> str:
         return self.cfg.failsafe.fallback_mode.value.upper()
 
-    def _fallback(self, t: float, mode: FallbackMode, reason: str,
-                  state: FlightState | None = None) -> None:
+    def _fallback(self, t: float, mode: FallbackMode, reason: str, state: FlightState | None = None) -> None:
         self.engaged_at_s = None
         fm = FlightMode.LAND if mode is FallbackMode.LAND else FlightMode.ALT_HOLD
         self._set_mode(t, fm, reason)

@@ -29,8 +29,7 @@ class VisionChain:
     def __init__(self, cfg: Config) -> None:
         self.cfg = cfg
         e = cfg.estimator
-        self.estimator = TerrainEstimator(e.params(), history_s=e.history_s,
-                                          max_flow_age_s=e.max_flow_age_s)
+        self.estimator = TerrainEstimator(e.params(), history_s=e.history_s, max_flow_age_s=e.max_flow_age_s)
         self.history = self.estimator.history
         self._fe_params = cfg.frontend.params(cfg.window)
         self.frontend: FlowFrontEnd | None = None
@@ -60,14 +59,17 @@ class VisionChain:
             self.frontend = FlowFrontEnd(self._fe_params, self.cfg.camera.model_at(w, h))
         return self.frontend
 
-    def add_frame(self, frame: VideoFrame, v_ned: np.ndarray | None) -> tuple[FlowMeasurement | None, bool, float]:
+    def add_frame(
+        self, frame: VideoFrame, v_ned: np.ndarray | None
+    ) -> tuple[FlowMeasurement | None, bool, float]:
         """Measure the flow up to ``frame``; returns (measurement, usable, capture time)."""
         t = frame.t_recv_s
         if t - self._lat_t >= LATENCY_REFRESH_S:
             self._lat_t = t
             self._lat_est = self.latency.estimate()
-            self.latency_s = choose_latency(self.cfg.video.latency_s, self._lat_est,
-                                            self.cfg.video.latency_online)
+            self.latency_s = choose_latency(
+                self.cfg.video.latency_s, self._lat_est, self.cfg.video.latency_online
+            )
         lat = self.latency_s
         t_arr = self.frame_clock.smooth(frame.seq, t) if self.cfg.video.smooth_timestamps else t
         t_cap = t_arr - lat
@@ -101,13 +103,25 @@ class VisionChain:
         return self._lat_est
 
     def flow_record(self, meas: FlowMeasurement | None, ok: bool, t_cap: float) -> dict[str, Any]:
-        rec: dict[str, Any] = {"ok": ok, "t_capture": t_cap, "status": self.last_status,
-                               "latency_s": self.latency_s}
+        rec: dict[str, Any] = {
+            "ok": ok,
+            "t_capture": t_cap,
+            "status": self.last_status,
+            "latency_s": self.latency_s,
+        }
         if meas is not None:
-            rec.update({"t_meas": meas.t_meas_s, "w_ned": meas.w_ned, "w_cov_ned": meas.w_cov_ned,
-                        "inliers": meas.inliers, "coverage": meas.coverage,
-                        "residual": meas.residual_rms, "omega_img_frd": meas.omega_img_frd,
-                        "windows": [w.w_ned for w in meas.windows]})
+            rec.update(
+                {
+                    "t_meas": meas.t_meas_s,
+                    "w_ned": meas.w_ned,
+                    "w_cov_ned": meas.w_cov_ned,
+                    "inliers": meas.inliers,
+                    "coverage": meas.coverage,
+                    "residual": meas.residual_rms,
+                    "omega_img_frd": meas.omega_img_frd,
+                    "windows": [w.w_ned for w in meas.windows],
+                }
+            )
         return rec
 
 

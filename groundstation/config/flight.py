@@ -33,36 +33,56 @@ class FlightConfig:
     takeoff_method: TakeoffMethod = param(TakeoffMethod.GUIDED, choices=tuple(TakeoffMethod))
     takeoff_climb_mps: float = param(0.5, lo=0.1, hi=3.0, unit="m/s")
     takeoff_timeout_s: float = param(30.0, lo=2.0, hi=300.0, unit="s")
-    arm_timeout_s: float = param(60.0, lo=1.0, hi=600.0, unit="s",
-                                 doc="keep retrying arming (pre-arm checks) this long")
+    arm_timeout_s: float = param(
+        60.0, lo=1.0, hi=600.0, unit="s", doc="keep retrying arming (pre-arm checks) this long"
+    )
     arm_retry_s: float = param(2.5, lo=0.5, hi=30.0, unit="s")
     settle_s: float = param(2.0, lo=0.0, hi=60.0, unit="s", doc="plan: hover this long before engaging")
     follow_time_s: float = param(45.0, lo=1.0, hi=3600.0, unit="s", doc="plan: follow this long")
-    follow_distance_m: float = param(0.0, lo=0.0, hi=10000.0, unit="m",
-                                     doc="plan: or until this distance is flown (0 = time only)")
+    follow_distance_m: float = param(
+        0.0, lo=0.0, hi=10000.0, unit="m", doc="plan: or until this distance is flown (0 = time only)"
+    )
     land_timeout_s: float = param(60.0, lo=5.0, hi=600.0, unit="s")
-    hold_k_vel_per_s: float = param(1.0, lo=0.1, hi=10.0, unit="1/s",
-                                    doc="velocity gain of the ground station's level hold")
-    command_rate_min_hz: float = param(10.0, lo=2.0, hi=100.0, unit="Hz",
-                                       doc="targets are sent at least this often, frames or not")
+    hold_k_vel_per_s: float = param(
+        1.0, lo=0.1, hi=10.0, unit="1/s", doc="velocity gain of the ground station's level hold"
+    )
+    command_rate_min_hz: float = param(
+        10.0, lo=2.0, hi=100.0, unit="Hz", doc="targets are sent at least this often, frames or not"
+    )
 
 
 @dataclass(frozen=True)
 class FailsafeConfig:
-    video_stale_s: float = param(0.3, lo=0.05, hi=5.0, unit="s",
-                                 doc="no valid flow measurement for this long triggers the video failsafe")
-    hold_s: float = param(0.5, lo=0.0, hi=10.0, unit="s",
-                          doc="hold level at hover thrust this long before the fallback mode")
+    video_stale_s: float = param(
+        0.3,
+        lo=0.05,
+        hi=5.0,
+        unit="s",
+        doc="no valid flow measurement for this long triggers the video failsafe",
+    )
+    hold_s: float = param(
+        0.5, lo=0.0, hi=10.0, unit="s", doc="hold level at hover thrust this long before the fallback mode"
+    )
     fallback_mode: FallbackMode = param(FallbackMode.LAND, choices=tuple(FallbackMode))
     min_inliers: int = param(30, lo=3, hi=4096, doc="fewest inlier flow points of a usable measurement")
     min_coverage: float = param(0.25, lo=0.0, hi=1.0, doc="smallest visible fraction of the window")
-    telemetry_stale_s: float = param(0.5, lo=0.1, hi=10.0, unit="s",
-                                     doc="no attitude/IMU for this long: fallback mode at once")
+    telemetry_stale_s: float = param(
+        0.5, lo=0.1, hi=10.0, unit="s", doc="no attitude/IMU for this long: fallback mode at once"
+    )
     link_lost_s: float = param(2.0, lo=0.5, hi=30.0, unit="s", doc="heartbeat age that means link lost")
     d_min_m: float = param(0.3, lo=0.05, hi=100.0, unit="m", doc="smallest allowed estimated clearance")
     clearance_action: ClearanceAction = param(ClearanceAction.CLIMB, choices=tuple(ClearanceAction))
     climb_rate_mps: float = param(0.5, lo=0.1, hi=5.0, unit="m/s")
-    lyapunov_rise_tol: float = param(0.3, lo=0.01, hi=100.0,
-                                     doc="allowed rise of L (eq. 15) above its running minimum, in units of kP |v*x|")
-    lyapunov_grace_s: float = param(5.0, lo=0.0, hi=120.0, unit="s",
-                                    doc="no Lyapunov failsafe this long after engaging or a set-point change")
+    lyapunov_rise_tol: float = param(
+        0.3,
+        lo=0.01,
+        hi=100.0,
+        doc="allowed rise of L (eq. 15) above its running minimum, in units of kP |v*x|",
+    )
+    lyapunov_grace_s: float = param(
+        5.0,
+        lo=0.0,
+        hi=120.0,
+        unit="s",
+        doc="no Lyapunov failsafe this long after engaging or a set-point change",
+    )

@@ -65,6 +65,17 @@ class CameraConfig:
         return cam
 
 
+class HeightLaw(enum.Enum):
+    """The height controller (the benchmark compares them on the same flights)."""
+
+    HERISSE = "herisse"
+    """law (11): the paper's nonlinear terrain-following law"""
+    LINEAR_FLOW = "linear_flow"
+    """baseline: PI on the forward flow (Ruffier and Franceschini style)"""
+    RANGEFINDER = "rangefinder"
+    """baseline: PD on the true clearance (an ideal rangefinder; simulation only)"""
+
+
 class SlopeMode(enum.Enum):
     """Where the terrain normal used by the law comes from."""
 
@@ -94,6 +105,7 @@ class ControlConfig:
     tilt_max_deg: float = param(25.0, lo=1.0, hi=60.0, unit="deg")
     thrust_min_ratio: float = param(0.1, lo=0.0, hi=0.9, doc="minimum thrust / hover thrust")
     thrust_max_ratio: float = param(1.8, lo=1.05, hi=4.0, doc="maximum thrust / hover thrust")
+    law: HeightLaw = param(HeightLaw.HERISSE, choices=tuple(HeightLaw))
     slope_mode: SlopeMode = param(SlopeMode.IDENTITY, choices=tuple(SlopeMode))
     slope_uncertainty_deg: float = param(14.0, lo=0.0, hi=60.0, unit="deg",
                                          doc="largest window tilt α̃ the gains must tolerate (eq. 23)")

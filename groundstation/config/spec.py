@@ -24,12 +24,27 @@ class ConfigError(ValueError):
     """A configuration value is missing, unknown, of the wrong type or out of range."""
 
 
-def param(default: Any = dataclasses.MISSING, *, lo: float | None = None, hi: float | None = None,
-          choices: Sequence[Any] | None = None, unit: str = "", doc: str = "",
-          lo_open: bool = False, hi_open: bool = False) -> Any:
+def param(
+    default: Any = dataclasses.MISSING,
+    *,
+    lo: float | None = None,
+    hi: float | None = None,
+    choices: Sequence[Any] | None = None,
+    unit: str = "",
+    doc: str = "",
+    lo_open: bool = False,
+    hi_open: bool = False,
+) -> Any:
     """A config field with its allowed range (``lo``/``hi``, closed unless ``*_open``) or choices."""
-    meta = {"lo": lo, "hi": hi, "choices": tuple(choices) if choices else None, "unit": unit,
-            "doc": doc, "lo_open": lo_open, "hi_open": hi_open}
+    meta = {
+        "lo": lo,
+        "hi": hi,
+        "choices": tuple(choices) if choices else None,
+        "unit": unit,
+        "doc": doc,
+        "lo_open": lo_open,
+        "hi_open": hi_open,
+    }
     if isinstance(default, list | dict):
         raise TypeError("use tuples for sequence defaults")
     if dataclasses.is_dataclass(default) and not isinstance(default, type):
@@ -39,8 +54,9 @@ def param(default: Any = dataclasses.MISSING, *, lo: float | None = None, hi: fl
 
 def _range_text(meta: Mapping[str, Any]) -> str:
     if meta.get("choices"):
-        return "one of " + ", ".join(repr(c.value if isinstance(c, enum.Enum) else c)
-                                     for c in meta["choices"])
+        return "one of " + ", ".join(
+            repr(c.value if isinstance(c, enum.Enum) else c) for c in meta["choices"]
+        )
     lo, hi = meta.get("lo"), meta.get("hi")
     left = "(" if meta.get("lo_open") else "["
     right = ")" if meta.get("hi_open") else "]"
@@ -54,9 +70,8 @@ def _check_range(value: Any, meta: Mapping[str, Any], where: str) -> None:
     if isinstance(value, bool) or not isinstance(value, int | float):
         return
     lo, hi = meta.get("lo"), meta.get("hi")
-    bad = (
-        (lo is not None and (value < lo or (meta.get("lo_open") and value == lo)))
-        or (hi is not None and (value > hi or (meta.get("hi_open") and value == hi)))
+    bad = (lo is not None and (value < lo or (meta.get("lo_open") and value == lo))) or (
+        hi is not None and (value > hi or (meta.get("hi_open") and value == hi))
     )
     if bad:
         unit = f" {meta['unit']}" if meta.get("unit") else ""
@@ -91,7 +106,9 @@ def _convert(tp: Any, value: Any, where: str, source: str) -> Any:
             return tuple(_convert(args[0], v, f"{where}[{i}]", source) for i, v in enumerate(value))
         if len(args) != len(value):
             raise ConfigError(f"{source}: {where} must have {len(args)} elements, got {len(value)}")
-        return tuple(_convert(a, v, f"{where}[{i}]", source) for i, (a, v) in enumerate(zip(args, value, strict=True)))
+        return tuple(
+            _convert(a, v, f"{where}[{i}]", source) for i, (a, v) in enumerate(zip(args, value, strict=True))
+        )
     if isinstance(tp, type) and issubclass(tp, enum.Enum):
         try:
             return tp(value)
@@ -164,8 +181,11 @@ def validate(obj: Any, *, source: str = "<config>", prefix: str = "") -> None:
 def to_dict(obj: Any) -> Any:
     """Plain TOML-compatible structure of a config (enums by value, tuples as lists)."""
     if dataclasses.is_dataclass(obj) and not isinstance(obj, type):
-        return {f.name: to_dict(getattr(obj, f.name)) for f in dataclasses.fields(obj)
-                if getattr(obj, f.name) is not None}
+        return {
+            f.name: to_dict(getattr(obj, f.name))
+            for f in dataclasses.fields(obj)
+            if getattr(obj, f.name) is not None
+        }
     if isinstance(obj, enum.Enum):
         return obj.value
     if isinstance(obj, tuple | list):

@@ -246,4 +246,4 @@ def sphere_to_pixel_jacobian(p_frd: ArrayLike, cam: CameraModel) -> Arr:
     """(N, 2, 3) pseudo-inverse of :func:`pixel_to_sphere_jacobian` on the tangent plane of p."""
     uv, _ = sphere_to_pixel(p_frd, cam)
     J = pixel_to_sphere_jacobian(uv, cam)
-    return np.linalg.pinv(J)
+    return np.asarray(np.linalg.pinv(J), dtype=float)

@@ -88,10 +88,21 @@ class ControlInput:
     """(3, 3) target frame in NED (third column eta'); identity for the paper's R̂t = I3"""
     hover_thrust_n: float
     """thrust that balances m g (estimated in flight; m g at first)"""
+    clearance_m: float | None = None
+    """true clearance d (simulation only: the ideal-rangefinder baseline)"""
+    clearance_rate_mps: float | None = None
+    """its rate ḋ"""
 
 
-def law_11(w_xt: float, w_zt: float, omega_star: float, kp: float, kd: float,
-           hover_thrust_n: float, eta_prime_ned: ArrayLike) -> float:
+def law_11(
+    w_xt: float,
+    w_zt: float,
+    omega_star: float,
+    kp: float,
+    kd: float,
+    hover_thrust_n: float,
+    eta_prime_ned: ArrayLike,
+) -> float:
     """u_zt = kP (w_xt − ω*) + kD w_zt + <m g e_z, eta'> (eq. 11), newtons.
 
     ``hover_thrust_n`` stands for m g (the thrust that balances gravity).
@@ -173,7 +184,7 @@ class TerrainFollowingController:
         """Unlimited thrust vector u (NED, N) for the current input; advances the integrators."""
         c = self.config
         R_t = np.asarray(inp.R_ned_t, dtype=float)
-        x_t, y_t, z_t = R_t[:, 0], R_t[:, 1], R_t[:, 2]
+        x_t, z_t = R_t[:, 0], R_t[:, 2]
         # direction of travel on the plane: the course projected on it
         course = np.asarray(ref.course_ned, dtype=float)
         fwd = course - (course @ z_t) * z_t
@@ -195,8 +206,15 @@ class TerrainFollowingController:
         g_dir = inp.hover_thrust_n / c.mass_kg  # acceleration that balances gravity
         u_f = c.mass_kg * (g_dir * float(E3 @ fwd) + c.k_vel_per_s * e_x + int_x)
         u_l = c.mass_kg * (g_dir * float(E3 @ lat) + c.k_vel_per_s * e_y + int_y)
-        u_n = law_11(w_xt, w_zt, ref.omega_star, c.kp, c.kd, inp.hover_thrust_n, z_t)
+        u_n = self.normal_thrust(inp, ref, w_xt, w_zt, z_t, dt)
         return u_f * fwd + u_l * lat + u_n * z_t
+
+    def normal_thrust(
+        self, inp: ControlInput, ref: Reference, w_xt: float, w_zt: float, z_t: Arr, dt_s: float
+    ) -> float:
+        """The thrust along the terrain normal: law (11). Baselines override this only."""
+        c = self.config
+        return law_11(w_xt, w_zt, ref.omega_star, c.kp, c.kd, inp.hover_thrust_n, z_t)
 
     def step(self, inp: ControlInput, ref: Reference) -> AttitudeCommand:
         """One control step: law (11), limits, attitude and thrust."""
@@ -205,16 +223,18 @@ class TerrainFollowingController:
         return AttitudeCommand(t_s=inp.t_s, q_ned_frd=q, thrust_n=T, saturated=active)
 
 
-def hover_command(t_s: float, yaw_rad: float, hover_thrust_n: float,
-                  limits: ControlLimits) -> AttitudeCommand:
+def hover_command(
+    t_s: float, yaw_rad: float, hover_thrust_n: float, limits: ControlLimits
+) -> AttitudeCommand:
     """Level attitude at hover thrust (the failsafe hold), through the same limits."""
     u, active = limit_thrust_vector(np.array([0.0, 0.0, hover_thrust_n]), limits)
     q, T = attitude_from_thrust_vector(u, yaw_rad)
     return AttitudeCommand(t_s=t_s, q_ned_frd=q, thrust_n=T, saturated=active)
 
 
-def velocity_hold_thrust_vector(v_ned: ArrayLike, v_target_ned: ArrayLike, k_vel_per_s: float,
-                                mass_kg: float, hover_thrust_n: float) -> Arr:
+def velocity_hold_thrust_vector(
+    v_ned: ArrayLike, v_target_ned: ArrayLike, k_vel_per_s: float, mass_kg: float, hover_thrust_n: float
+) -> Arr:
     """Thrust vector that drives the velocity to a target (the failsafe level hold, climbs and the
     thrust-ramp take-off): ``u = hover e3 + m k (v − v_target)`` (from m v̇ = −u + m g e3)."""
     err = np.asarray(v_ned, dtype=float) - np.asarray(v_target_ned, dtype=float)

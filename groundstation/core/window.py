@@ -51,7 +51,9 @@ def window_Lambda(theta0_rad: float) -> Arr:
     return (mu * mu / (4.0 * np.pi)) * np.diag([1.0 / lam, 1.0 / lam, 2.0])
 
 
-def lambda_hat_abc(alpha_rad: float, alpha_hat_rad: float, beta_tilde_rad: float) -> tuple[float, float, float]:
+def lambda_hat_abc(
+    alpha_rad: float, alpha_hat_rad: float, beta_tilde_rad: float
+) -> tuple[float, float, float]:
     """(a, b, c) of the appendix: the true normal expressed in the window frame R̂_t.
 
     a = cos a cos â + sin a sin â cos β̃, b = sin a cos â cos β̃ − cos a sin â, c = sin a sin β̃.
@@ -71,13 +73,12 @@ def window_Lambda_hat_from_normal(theta0_rad: float, n_win: ArrayLike) -> Arr:
     b, c, a = normalize(n_win)
     mu = window_mu(theta0_rad)
     lam = window_lambda(theta0_rad)
-    return (mu * mu / (4.0 * np.pi)) * np.array(
-        [[a / lam, 0.0, -b], [0.0, a / lam, -c], [-b, -c, 2.0 * a]]
-    )
+    return (mu * mu / (4.0 * np.pi)) * np.array([[a / lam, 0.0, -b], [0.0, a / lam, -c], [-b, -c, 2.0 * a]])
 
 
-def window_Lambda_hat(theta0_rad: float, alpha_rad: float, alpha_hat_rad: float,
-                      beta_tilde_rad: float) -> Arr:
+def window_Lambda_hat(
+    theta0_rad: float, alpha_rad: float, alpha_hat_rad: float, beta_tilde_rad: float
+) -> Arr:
     """Λ̂ of the appendix for a window at (α̂, β̂) and a plane at (α, β), β̃ = β − β̂."""
     a, b, c = lambda_hat_abc(alpha_rad, alpha_hat_rad, beta_tilde_rad)
     return window_Lambda_hat_from_normal(theta0_rad, [b, c, a])
@@ -114,15 +115,20 @@ def cap_points_local(n: int, theta0_rad: float, rng: np.random.Generator | None 
     return np.column_stack([s * np.cos(phi), s * np.sin(phi), z])
 
 
-def cap_points(n: int, theta0_rad: float, direction: ArrayLike,
-               rng: np.random.Generator | None = None) -> Arr:
+def cap_points(
+    n: int, theta0_rad: float, direction: ArrayLike, rng: np.random.Generator | None = None
+) -> Arr:
     """Cap points around ``direction`` (unit, any frame), returned in that frame (n, 3)."""
     return cap_points_local(n, theta0_rad, rng) @ rot_z_to(direction).T
 
 
 def visible_cap_points(
-    n: int, theta0_rad: float, eta_frd: ArrayLike, cam: CameraModel,
-    rng: np.random.Generator | None = None, margin_px: float = 0.0,
+    n: int,
+    theta0_rad: float,
+    eta_frd: ArrayLike,
+    cam: CameraModel,
+    rng: np.random.Generator | None = None,
+    margin_px: float = 0.0,
 ) -> tuple[Arr, Arr, NDArray[np.bool_]]:
     """Cap points around the body-frame direction ``eta_frd`` with their pixels and visibility.
 
@@ -133,7 +139,9 @@ def visible_cap_points(
     uv, vis = sphere_to_pixel(p, cam)
     if margin_px > 0.0:
         vis &= (
-            (uv[:, 0] >= margin_px - 0.5) & (uv[:, 0] <= cam.width_px - 0.5 - margin_px)
-            & (uv[:, 1] >= margin_px - 0.5) & (uv[:, 1] <= cam.height_px - 0.5 - margin_px)
+            (uv[:, 0] >= margin_px - 0.5)
+            & (uv[:, 0] <= cam.width_px - 0.5 - margin_px)
+            & (uv[:, 1] >= margin_px - 0.5)
+            & (uv[:, 1] <= cam.height_px - 0.5 - margin_px)
         )
     return p, uv, vis

@@ -103,7 +103,7 @@ def test_video_cut_triggers_the_failsafe_and_the_vehicle_lands():
     cut = next(c for c in cfg.sim.camera.dropouts)
     # the first frame missing is the one captured at the cut; it would have arrived latency later
     t_first_missing = cut.t_s + cfg.sim.camera.latency_s
-    t_fs = fs[0]["t_s"] - _t0(run)
+    t_fs = fs[0]["t_s"] + run.app.t_start_s - _t0(run)  # report times are relative to the start
     assert 0.0 < t_fs - t_first_missing <= cfg.failsafe.video_stale_s + 0.1
     states = [t["to"] for t in rep["transitions"]]
     assert "HOLD" in states and "LANDING" in states and states[-1] == "DISARMED"
@@ -116,7 +116,7 @@ def _t0(run) -> float:
 
 def test_pilot_mode_switch_stops_commanding_within_one_telemetry_period():
     t_switch = 25.0
-    ev = '[{t_s = %f, kind = "mode", value = "ALT_HOLD"}]' % t_switch
+    ev = f'[{{t_s = {t_switch}, kind = "mode", value = "ALT_HOLD"}}]'
     cfg, rep, run, sim = _fly("flat", [f"sim.pilot_events={ev}", "flight.follow_time_s=30"], duration_s=35.0)
     try:
         sup = run.app.supervisor

@@ -45,9 +45,18 @@ class Vehicle:
 
 
 def obs(veh, t, **kw):
-    base = dict(t_s=t, status=veh.status(t), heartbeat_age_s=0.2, telemetry_age_s=0.05,
-                frame_age_s=0.04, valid_flow_age_s=0.04, height_m=0.0, clearance_m=1.0,
-                lyapunov=0.0, preflight_ok=True)
+    base = dict(
+        t_s=t,
+        status=veh.status(t),
+        heartbeat_age_s=0.2,
+        telemetry_age_s=0.05,
+        frame_age_s=0.04,
+        valid_flow_age_s=0.04,
+        height_m=0.0,
+        clearance_m=1.0,
+        lyapunov=0.0,
+        preflight_ok=True,
+    )
     base.update(kw)
     return Observations(**base)
 
@@ -99,8 +108,16 @@ def test_nominal_sequence_and_landing(rig):
     sup.step(obs(veh, t + 5))
     assert fsm.state is FlightState.DISARMED
     names = [tr.new for tr in fsm.transitions]
-    assert names[:8] == [FlightState.CONNECTED, FlightState.READY, FlightState.ARMED, FlightState.TAKEOFF,
-                         FlightState.HOVER, FlightState.FOLLOWING, FlightState.LANDING, FlightState.DISARMED]
+    assert names[:8] == [
+        FlightState.CONNECTED,
+        FlightState.READY,
+        FlightState.ARMED,
+        FlightState.TAKEOFF,
+        FlightState.HOVER,
+        FlightState.FOLLOWING,
+        FlightState.LANDING,
+        FlightState.DISARMED,
+    ]
     assert all(tr.reason for tr in fsm.transitions)
 
 
@@ -138,7 +155,10 @@ def test_video_loss_holds_then_lands(rig):
     cfg, fsm, veh, sup = rig
     t = fly_to_following(cfg, fsm, veh, sup)
     stale = cfg.failsafe.video_stale_s
-    assert sup.step(obs(veh, t, frame_age_s=stale + 0.01, valid_flow_age_s=stale + 0.01)) is CommandMode.HOLD_LEVEL
+    assert (
+        sup.step(obs(veh, t, frame_age_s=stale + 0.01, valid_flow_age_s=stale + 0.01))
+        is CommandMode.HOLD_LEVEL
+    )
     assert fsm.state is FlightState.HOLD
     assert sup.failsafes[-1].kind is FailsafeKind.VIDEO_STALE
     # video back within the hold time: resume following
@@ -147,7 +167,10 @@ def test_video_loss_holds_then_lands(rig):
     # lost for longer than hold_s: LAND
     t2 = t + 1.0
     sup.step(obs(veh, t2, frame_age_s=0.5, valid_flow_age_s=0.5))
-    assert sup.step(obs(veh, t2 + cfg.failsafe.hold_s + 0.01, frame_age_s=1.1, valid_flow_age_s=1.1)) is CommandMode.NONE
+    assert (
+        sup.step(obs(veh, t2 + cfg.failsafe.hold_s + 0.01, frame_age_s=1.1, valid_flow_age_s=1.1))
+        is CommandMode.NONE
+    )
     veh.settle(t2 + 0.6)
     assert fsm.state is FlightState.LANDING and veh.mode is FlightMode.LAND
 

@@ -17,15 +17,24 @@ from groundstation.core.camera import (
 from groundstation.core.frames import camera_mount
 from groundstation.core.window import visible_cap_points
 
-PINHOLE = CameraModel(CameraKind.PINHOLE, 640, 480, 500.0, 505.0, 322.0, 238.5,
-                      (-0.28, 0.09, 0.001, -0.0005, -0.01), camera_mount(10.0, -5.0, 3.0))
-FISHEYE = CameraModel(CameraKind.FISHEYE, 640, 480, 210.0, 211.0, 319.0, 241.0,
-                      (0.05, -0.01, 0.002, -0.0004))
+PINHOLE = CameraModel(
+    CameraKind.PINHOLE,
+    640,
+    480,
+    500.0,
+    505.0,
+    322.0,
+    238.5,
+    (-0.28, 0.09, 0.001, -0.0005, -0.01),
+    camera_mount(10.0, -5.0, 3.0),
+)
+FISHEYE = CameraModel(CameraKind.FISHEYE, 640, 480, 210.0, 211.0, 319.0, 241.0, (0.05, -0.01, 0.002, -0.0004))
 
 
 def _grid(cam, n=15, margin=5):
-    u, v = np.meshgrid(np.linspace(margin, cam.width_px - 1 - margin, n),
-                       np.linspace(margin, cam.height_px - 1 - margin, n))
+    u, v = np.meshgrid(
+        np.linspace(margin, cam.width_px - 1 - margin, n), np.linspace(margin, cam.height_px - 1 - margin, n)
+    )
     return np.column_stack([u.ravel(), v.ravel()])
 
 
@@ -49,15 +58,23 @@ def test_projection_agrees_with_opencv(cam):
     rvec = np.zeros(3)
     tvec = np.zeros(3)
     if cam.kind is CameraKind.PINHOLE:
-        ref, _ = cv2.projectPoints(np.ascontiguousarray(rays.reshape(-1, 1, 3)), rvec, tvec, cam.K,
-                                   np.array(cam.dist))
+        ref, _ = cv2.projectPoints(
+            np.ascontiguousarray(rays.reshape(-1, 1, 3)), rvec, tvec, cam.K, np.array(cam.dist)
+        )
     else:
         ref, _ = cv2.fisheye.projectPoints(rays.reshape(-1, 1, 3), rvec, tvec, cam.K, np.array(cam.dist))
     assert np.max(np.abs(ref.reshape(-1, 2) - uv)) < 1e-6
     # and the inverse against OpenCV's undistortion
     if cam.kind is CameraKind.PINHOLE:
-        und = cv2.undistortPoints(uv.reshape(-1, 1, 2), cam.K, np.array(cam.dist), None, None, None,
-                                  (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 100, 1e-12))
+        und = cv2.undistortPoints(
+            uv.reshape(-1, 1, 2),
+            cam.K,
+            np.array(cam.dist),
+            None,
+            None,
+            None,
+            (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 100, 1e-12),
+        )
     else:
         und = cv2.fisheye.undistortPoints(uv.reshape(-1, 1, 2), cam.K, np.array(cam.dist))
     m = np.column_stack([und.reshape(-1, 2), np.ones(len(uv))])  # rays in front only
@@ -110,7 +127,13 @@ def test_window_visibility_at_tilt():
     eta_body = np.array([0.0, np.sin(roll), np.cos(roll)])
     _, uv, vis = visible_cap_points(384, np.radians(20), eta_body, cam)
     assert 0.3 < vis.mean() < 1.0
-    assert np.all(np.isnan(uv[~vis, 0]) | (uv[~vis, 0] > 319) | (uv[~vis, 0] < 0) | (uv[~vis, 1] < 0) | (uv[~vis, 1] > 239))
+    assert np.all(
+        np.isnan(uv[~vis, 0])
+        | (uv[~vis, 0] > 319)
+        | (uv[~vis, 0] < 0)
+        | (uv[~vis, 1] < 0)
+        | (uv[~vis, 1] > 239)
+    )
 
 
 def test_invalid_camera_rejected():

@@ -46,7 +46,9 @@ def test_n_windows_least_squares_recovers_normal_and_flow():
         eta = spherical_direction(alpha, beta)
         w = rng.uniform(-0.5, 0.5, 3)
         w[:2] += 0.3
-        frames = [rot_appendix(np.radians(z), np.radians(az)) for z, az in [(0, 0), (25, 0), (25, 90), (25, 200)]]
+        frames = [
+            rot_appendix(np.radians(z), np.radians(az)) for z, az in [(0, 0), (25, 0), (25, 90), (25, 200)]
+        ]
         obs = predicted_window_flows(eta, w, frames, TH0)
         fit = slope_n_windows(obs, frames, TH0)
         assert np.allclose(fit.eta_ned, eta, atol=1e-6)
