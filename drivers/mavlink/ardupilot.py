@@ -35,13 +35,13 @@ from drivers.mavlink.modes import (
     copter_mode,
     px4_mode,
 )
+from drivers.mavlink.params import ArduPilotParams
 from drivers.mavlink.session import IMU_NAMES, MavlinkSession
 from drivers.transport import ByteTransport, open_transport
 from groundstation.config.link import LinkConfig
 from groundstation.core.frames import quat_to_rot
 from groundstation.core.types import AttitudeCommand, FlightMode, VehicleStatus
 from groundstation.ports import (
-    AttitudeControlSetup,
     AutopilotKind,
     Clock,
     CommandRejected,
@@ -57,7 +57,6 @@ from groundstation.ports import (
 
 log = logging.getLogger(__name__)
 
-GUID_OPTIONS_THRUST = 8
 FORCE_DISARM = 21196.0
 RESULT_NAMES = {0: "ACCEPTED", 1: "TEMPORARILY_REJECTED", 2: "DENIED", 3: "UNSUPPORTED",
                 4: "FAILED", 5: "IN_PROGRESS", 6: "CANCELLED"}
@@ -68,7 +67,7 @@ def _version_text(v: int) -> str:
     return f"{(v >> 24) & 0xFF}.{(v >> 16) & 0xFF}.{(v >> 8) & 0xFF}{kinds.get(v & 0xFF, '')}"
 
 
-class ArduPilotLink:
+class ArduPilotLink(ArduPilotParams):
     """See the module docstring. ``source`` is a connection string or a ready transport."""
 
     kind = AutopilotKind.ARDUPILOT
@@ -380,93 +379,6 @@ class ArduPilotLink:
         t0 = self.clock.now()
         res = self._command(mav.MAV_CMD_NAV_TAKEOFF, [0, 0, 0, 0, 0, 0, float(height_m)], timeout_s)
         return self._result(res, t0, "take-off")
-
-    # --- parameters ---------------------------------------------------------------------------
-
-    def _request_param(self, name: str) -> None:
-        s = self.session
-        s.encode_send("param_request_read", s.target_system or 0, s.target_component,
-                      name.encode(), -1)
-
-    def get_param(self, name: str, timeout_s: float = 3.0) -> float:
-        s = self.session
-        self._alive()
-        deadline = self.clock.now() + timeout_s
-        while True:
-            t_req = self.clock.now()
-            with s.lock:
-                seq = self._param_seq
-            self._request_param(name)
-            wait = min(self.cfg.param_timeout_s, deadline - t_req)
-            if s.wait_until(lambda seq=seq: name in self._params and self._params[name][2] > seq,
-                            wait):
-                return self._params[name][0]
-            if self.clock.now() >= deadline:
-                self._alive()
-                raise CommandRejected(f"no PARAM_VALUE for {name} within {timeout_s:.1f} s "
-                                      "(unknown parameter?)")
-
-    def set_param(self, name: str, value: float, timeout_s: float = 3.0) -> float:
-        s = self.session
-        if not math.isfinite(value):
-            raise CommandRejected(f"{name}: refusing to send a non-finite value {value!r}")
-        if name not in self._params:
-            self.get_param(name, timeout_s)
-        ptype = self._params[name][1]
-        deadline = self.clock.now() + timeout_s
-        while True:
-            t_req = self.clock.now()
-            with s.lock:
-                seq = self._param_seq
-            s.encode_send("param_set", s.target_system or 0, s.target_component, name.encode(),
-                          float(value), ptype)
-            wait = min(self.cfg.param_timeout_s, deadline - t_req)
-            if s.wait_until(lambda seq=seq: self._params[name][2] > seq, wait):
-                return self._params[name][0]
-            if self.clock.now() >= deadline:
-                self._alive()
-                raise CommandRejected(f"{name} = {value}: not confirmed within {timeout_s:.1f} s")
-
-    def prepare_attitude_control(self, timeout_s: float = 10.0) -> AttitudeControlSetup:
-        cfg = self.cfg
-        confirmed: dict[str, float] = {}
-        warnings: list[str] = []
-
-        def read(name: str) -> float:
-            confirmed[name] = self.get_param(name, timeout_s)
-            return confirmed[name]
-
-        opts = int(read("GUID_OPTIONS"))
-        if cfg.thrust_as_thrust and not opts & GUID_OPTIONS_THRUST:
-            opts = int(self.set_param("GUID_OPTIONS", float(opts | GUID_OPTIONS_THRUST), timeout_s))
-            confirmed["GUID_OPTIONS"] = float(opts)
-        thrust = bool(opts & GUID_OPTIONS_THRUST)
-        if not thrust:
-            warnings.append("GUID_OPTIONS bit 3 clear: the thrust of a target is a climb rate")
-        boost = read("ATC_ANGLE_BOOST") != 0.0
-        if boost and cfg.disable_angle_boost:
-            boost = self.set_param("ATC_ANGLE_BOOST", 0.0, timeout_s) != 0.0
-            confirmed["ATC_ANGLE_BOOST"] = 1.0 if boost else 0.0
-        if boost:
-            warnings.append("ATC_ANGLE_BOOST = 1: the driver divides the 1/cos(tilt) boost out")
-        with self.session.lock:
-            self._angle_boost = boost
-        hover = read("MOT_THST_HOVER")
-        timeout = read("GUID_TIMEOUT")
-        ok = cfg.guid_timeout_lo_s <= timeout <= cfg.guid_timeout_hi_s
-        if not ok:
-            warnings.append(f"GUID_TIMEOUT = {timeout:g} s outside [{cfg.guid_timeout_lo_s:g}, "
-                            f"{cfg.guid_timeout_hi_s:g}] s")
-        fs = int(read("FS_GCS_ENABLE"))
-        if fs == 0:
-            warnings.append("FS_GCS_ENABLE = 0: no GCS failsafe on the vehicle")
-        for extra in ("ANGLE_MAX", "DISARM_DELAY"):
-            try:
-                read(extra)
-            except CommandRejected:
-                pass
-        return AttitudeControlSetup(thrust, hover, timeout, ok, boost, boost, fs, opts, confirmed,
-                                    tuple(warnings))
 
     # --- targets ------------------------------------------------------------------------------
 

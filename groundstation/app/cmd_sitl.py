@@ -32,7 +32,8 @@ from groundstation.app.cmd_sim import add_common, finish_report, parse_web, run_
 from groundstation.app.fsm import FlightState
 from groundstation.app.plan import Plan, PlanStep
 from groundstation.app.report import ExitReason, TruthPoint
-from groundstation.app.session import FlightRun, open_app, plan_duration_s, truth_point
+from groundstation.app.session import FlightRun, open_app, plan_duration_s
+from groundstation.app.simvehicle import truth_point
 from groundstation.config import ConfigError, load_scenario
 from groundstation.config.root import scenario_path
 from groundstation.ports import LinkError
@@ -90,7 +91,7 @@ def sitl_overrides(user: list[str]) -> list[str]:
 
 
 class SitlVehicle:
-    """The SITL stack seen as FlightRun's ``sim`` (session.TruthSource): truth for the report,
+    """The SITL stack seen as FlightRun's ``sim`` (simvehicle.TruthSource): truth for the report,
     collision for the end."""
 
     def __init__(self, stack: SitlStack) -> None:

@@ -28,10 +28,11 @@ from groundstation.app.recorder import FlightRecorder
 from groundstation.app.requests import Request, RequestKind, RequestResult
 from groundstation.app.serialize import sample_to_record
 from groundstation.app.snapshot import AppSnapshot, build_snapshot
-from groundstation.app.supervisor import Action, ActionKind, CommandMode, Observations, Supervisor
+from groundstation.app.supervisor import Supervisor
+from groundstation.app.supervisor_types import Action, ActionKind, CommandMode, Observations
 from groundstation.config import Config
 from groundstation.core.types import StatusText
-from groundstation.ports import Clock, CommandResult, LinkError, VehicleLink, VideoSource
+from groundstation.ports import Clock, CommandResult, LinkError, VehicleLink, VideoLost, VideoSource
 
 log = logging.getLogger(__name__)
 
@@ -144,8 +145,17 @@ class FlightApp:
 
     def _loop(self) -> None:
         period = 1.0 / self.cfg.flight.command_rate_min_hz
+        video_lost = False
         while not self._stop.is_set():
-            frame = self.video.wait(self._last_seq, period)
+            try:
+                frame = self.video.wait(self._last_seq, period)
+                video_lost = False
+            except VideoLost as exc:  # the loop goes on: the video failsafe acts on the stale video
+                if not video_lost:
+                    log.error("video lost: %s", exc)
+                video_lost = True
+                frame = None
+                self._stop.wait(period)
             try:
                 self.tick(frame)
             except Exception:

@@ -17,7 +17,7 @@ from typing import Any
 
 import numpy as np
 
-from groundstation.app.supervisor import CommandMode
+from groundstation.app.supervisor_types import CommandMode
 from groundstation.app.vision import build_vision
 from groundstation.config import Config
 from groundstation.config.sections import HeightLaw, SlopeMode

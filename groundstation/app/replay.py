@@ -21,7 +21,7 @@ import numpy as np
 from groundstation.app.pipeline import Pipeline
 from groundstation.app.recorder import read_frames, read_signals
 from groundstation.app.serialize import record_to_sample
-from groundstation.app.supervisor import CommandMode
+from groundstation.app.supervisor_types import CommandMode
 from groundstation.config import Config, load_config
 from groundstation.ports import VideoFrame
 

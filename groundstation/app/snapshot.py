@@ -9,7 +9,7 @@ import numpy as np
 
 from groundstation.app.fsm import FlightState
 from groundstation.app.preflight import PreflightReport
-from groundstation.app.supervisor import CommandMode, FailsafeEvent, Observations
+from groundstation.app.supervisor_types import CommandMode, FailsafeEvent, Observations
 from groundstation.app.validation import region_for
 from groundstation.core.frames import quat_to_rot, tilt_of
 from groundstation.core.types import AttitudeCommand, FlightMode

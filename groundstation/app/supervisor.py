@@ -13,12 +13,19 @@ Safety rules, in order of precedence:
 
 from __future__ import annotations
 
-import enum
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
 from groundstation.app.fsm import AIRBORNE, FlightState, Fsm
 from groundstation.app.requests import Request, RequestKind, RequestResult
+from groundstation.app.supervisor_types import (
+    Action,
+    ActionKind,
+    CommandMode,
+    FailsafeEvent,
+    Observations,
+    Pending,
+)
 from groundstation.app.validation import check_gains, check_setpoints
 from groundstation.config import Config
 from groundstation.config.flight import ClearanceAction, FallbackMode, TakeoffMethod
@@ -30,66 +37,6 @@ from groundstation.core.safety import (
     detect_failsafes,
 )
 from groundstation.core.types import FlightMode, VehicleStatus
-
-
-class CommandMode(enum.Enum):
-    NONE = "none"
-    HOLD_LEVEL = "hold_level"
-    """level, hover thrust, horizontal and vertical velocity to zero"""
-    CLIMB = "climb"
-    """level-ish climb at the failsafe climb rate, keeping the forward speed"""
-    RAMP = "ramp"
-    """thrust-ramp take-off: climb at the take-off climb rate"""
-    FOLLOW = "follow"
-    """law (11)"""
-
-
-class ActionKind(enum.Enum):
-    SET_MODE = "set_mode"
-    ARM = "arm"
-    DISARM = "disarm"
-    TAKEOFF = "takeoff"
-
-
-@dataclass(frozen=True)
-class Action:
-    kind: ActionKind
-    mode: FlightMode | None = None
-    value: float = 0.0
-    force: bool = False
-    reason: str = ""
-
-
-@dataclass(frozen=True)
-class Observations:
-    t_s: float
-    status: VehicleStatus | None
-    heartbeat_age_s: float
-    telemetry_age_s: float
-    frame_age_s: float
-    valid_flow_age_s: float
-    height_m: float | None
-    """height above the arming point (positive up), None when unknown"""
-    clearance_m: float | None
-    lyapunov: float | None
-    """L of eq. (15) from the estimate (None when not estimated)"""
-    preflight_ok: bool
-    distance_m: float = 0.0
-    """distance flown since engaging"""
-
-
-@dataclass(frozen=True)
-class FailsafeEvent:
-    t_s: float
-    kind: FailsafeKind
-    action: str
-    reason: str
-
-
-@dataclass
-class _Pending:
-    action: Action
-    t_s: float
 
 
 @dataclass
@@ -105,7 +52,7 @@ class Supervisor:
     failsafes: list[FailsafeEvent] = field(default_factory=list)
     prearm_reasons: tuple[str, ...] = ()
     expected_mode: FlightMode | None = None
-    pending: list[_Pending] = field(default_factory=list)
+    pending: list[Pending] = field(default_factory=list)
     engaged_at_s: float | None = None
     lyap: LyapunovMonitor | None = None
     _hold_since: float | None = None
@@ -450,7 +397,7 @@ class Supervisor:
         return any(p.action.kind is kind for p in self.pending)
 
     def _do(self, t: float, action: Action) -> None:
-        self.pending.append(_Pending(action, t))
+        self.pending.append(Pending(action, t))
         self.emit(action)
 
     def _set_mode(self, t: float, mode: FlightMode, reason: str) -> None:

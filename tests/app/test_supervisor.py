@@ -4,7 +4,8 @@ import pytest
 
 from groundstation.app.fsm import FlightState, Fsm
 from groundstation.app.requests import Request, RequestKind
-from groundstation.app.supervisor import ActionKind, CommandMode, Observations, Supervisor
+from groundstation.app.supervisor import Supervisor
+from groundstation.app.supervisor_types import ActionKind, CommandMode, Observations
 from groundstation.config import load_config
 from groundstation.core.safety import FailsafeKind
 from groundstation.core.types import FlightMode, VehicleStatus
