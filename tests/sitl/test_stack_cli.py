@@ -100,10 +100,10 @@ def test_cli_no_heartbeat_is_a_link_error_and_nothing_survives(fake_binary, caps
     inst = free_instance(30)
     rc = main(["sitl", "--arducopter", str(fake_binary), "--scenario", "flat", "--headless",
                "--instance", str(inst), "--set", "link.connect_timeout_s=1",
-               "--log-dir", str(tmp_path)])
+               "--log-dir", str(tmp_path / "logs")])
     assert rc == 4
     assert "HEARTBEAT" in capsys.readouterr().err
-    run = next(tmp_path.iterdir())
+    (run,) = (tmp_path / "logs").iterdir()
     assert "fake arducopter" in (run / "arducopter.log").read_text()
     assert port_free(5760 + 10 * inst)
     assert port_free(9002 + 10 * inst, socket.SOCK_DGRAM)
