@@ -28,22 +28,18 @@ from typing import Any
 import numpy as np
 
 from drivers.clocksync import ClockSync
-from drivers.mavlink.modes import (
-    MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
-    PX4_MODES,
-)
 from drivers.px4 import convert
+from drivers.px4.commands import Px4Commands
+from drivers.px4.params import Px4Params
 from drivers.px4.telemetry import Px4Telemetry
 from drivers.rates import RateMeter
 from groundstation.config.link import LinkConfig
 from groundstation.core.frames import quat_to_euler
 from groundstation.core.types import AttitudeCommand, FlightMode, StatusText, VehicleStatus
 from groundstation.ports import (
-    AttitudeControlSetup,
     AutopilotKind,
     Clock,
     CommandRejected,
-    CommandResult,
     LinkEvent,
     LinkEventKind,
     LinkHealth,
@@ -69,7 +65,7 @@ RATE_SETTERS = {
 METER_NAME = {"ATTITUDE": "ATTITUDE_QUATERNION", "SYS_STATUS": "BATTERY_STATUS"}
 
 
-class Px4Link(Px4Telemetry):
+class Px4Link(Px4Telemetry, Px4Commands, Px4Params):
     kind = AutopilotKind.PX4
 
     def __init__(self, url: str, clock: Clock, cfg: LinkConfig | None = None):
@@ -287,138 +283,6 @@ class Px4Link(Px4Telemetry):
                 log.warning("rate %s: %s", name, exc)
                 out[name] = False
         return out
-
-    # --- commands -----------------------------------------------------------------------------
-
-    def _reasons(self, t0: float) -> tuple[str, ...]:
-        self.clock.sleep(self.cfg.statustext_grace_s)
-        with self._lock:
-            return tuple(s.text for s in self._texts if s.t_recv_s >= t0 and s.severity <= 4)
-
-    def arm(self, timeout_s: float = 5.0) -> CommandResult:
-        return self._arm_disarm(True, False, timeout_s)
-
-    def disarm(self, force: bool = False, timeout_s: float = 5.0) -> CommandResult:
-        return self._arm_disarm(False, force, timeout_s)
-
-    def _arm_disarm(self, arm: bool, force: bool, timeout_s: float) -> CommandResult:
-        self._need()
-        t0 = self.clock.now()
-        with self._lock:
-            self._pending_arm = (arm, t0 + timeout_s + 2.0)
-        if force:
-            res = self._command_long(400, [1.0 if arm else 0.0, 21196.0], timeout_s)
-            ok = res == 0
-            code = res
-        else:
-            try:
-                (self.action.arm if arm else self.action.disarm)()
-                ok, code = True, 0
-            except Exception as exc:  # ActionError with an ActionResult
-                ok, code = False, int(getattr(exc, "result", -1))
-        if ok:
-            deadline = t0 + timeout_s
-            while ((self._status is None or self._status.armed != arm)
-                   and self.clock.now() < deadline):
-                self.clock.sleep(0.02)
-            return CommandResult(True, 0)
-        reasons = self._reasons(t0) or (f"{'arm' if arm else 'disarm'} refused (result {code})",)
-        return CommandResult(False, code, reasons)
-
-    def set_mode(self, mode: FlightMode, timeout_s: float = 5.0) -> CommandResult:
-        self._need()
-        if mode not in PX4_MODES:
-            return CommandResult(False, None, (f"{mode.value} is not a PX4 mode",))
-        t0 = self.clock.now()
-        if self._status is not None and self._status.mode is mode:
-            return CommandResult(True, 0)
-        with self._lock:
-            self._pending_mode = (mode, t0 + max(timeout_s, self.cfg.mode_confirm_timeout_s) + 1.0)
-        if mode is FlightMode.OFFBOARD:
-            if self._last_target_s is None:
-                return CommandResult(False, None, ("offboard needs the setpoint stream first: send "
-                                                   "attitude targets before set_mode(OFFBOARD)",))
-            try:
-                self.offboard.start()
-            except Exception as exc:  # OffboardError
-                return CommandResult(False, int(getattr(exc, "result", -1)),
-                                     self._reasons(t0) or (f"offboard start: {exc}",))
-            self._offboard_active = True
-            self._last_target_s = self.clock.now()
-        else:
-            main, sub = PX4_MODES[mode]
-            res = self._command_long(176, [MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, int(main), int(sub)],
-                                     timeout_s)
-            if res != 0:
-                return CommandResult(False, res, self._reasons(t0) or
-                                     (f"mode {mode.value}: result {res}",))
-        deadline = self.clock.now() + self.cfg.mode_confirm_timeout_s
-        while self.clock.now() < deadline:
-            if self._status is not None and self._status.mode is mode:
-                return CommandResult(True, 0)
-            if mode is FlightMode.OFFBOARD:  # MAVSDK keeps the stream: no watchdog stop meanwhile
-                self._last_target_s = self.clock.now()
-            self.clock.sleep(0.02)
-        return CommandResult(False, 0, (f"mode {mode.value} not shown by the HEARTBEAT",))
-
-    def takeoff(self, height_m: float, timeout_s: float = 5.0) -> CommandResult:
-        self._need()
-        t0 = self.clock.now()
-        try:
-            self.action.set_takeoff_altitude(float(height_m))
-            self.action.takeoff()
-        except Exception as exc:  # ActionError
-            return CommandResult(False, int(getattr(exc, "result", -1)),
-                                 self._reasons(t0) or (f"take-off: {exc}",))
-        return CommandResult(True, 0)
-
-    # --- parameters ---------------------------------------------------------------------------
-
-    def get_param(self, name: str, timeout_s: float = 3.0) -> float:
-        self._need()
-        from mavsdk.plugins.param.param import ParamError
-
-        try:
-            if name not in self._int_params:
-                return float(self.param.get_param_float(name))
-        except ParamError as exc:
-            if "WRONG_TYPE" not in repr(exc.result):
-                raise CommandRejected(f"{name}: {exc.result!r}") from None
-        try:
-            v = float(self.param.get_param_int(name))
-        except ParamError as exc:
-            raise CommandRejected(f"{name}: {exc.result!r}") from None
-        self._int_params.add(name)
-        return v
-
-    def set_param(self, name: str, value: float, timeout_s: float = 3.0) -> float:
-        self._need()
-        from mavsdk.plugins.param.param import ParamError
-
-        if not math.isfinite(value):
-            raise CommandRejected(f"{name}: refusing to send a non-finite value {value!r}")
-        self.get_param(name, timeout_s)
-        try:
-            if name in self._int_params:
-                self.param.set_param_int(name, int(round(value)))
-            else:
-                self.param.set_param_float(name, float(value))
-        except ParamError as exc:
-            raise CommandRejected(f"{name} = {value}: {exc.result!r}") from None
-        return self.get_param(name, timeout_s)
-
-    def prepare_attitude_control(self, timeout_s: float = 10.0) -> AttitudeControlSetup:
-        cfg = self.cfg
-        vals = {n: self.get_param(n, timeout_s) for n in
-                ("MPC_THR_HOVER", "COM_OF_LOSS_T", "COM_OBL_RC_ACT", "NAV_DLL_ACT")}
-        loss = vals["COM_OF_LOSS_T"]
-        ok = cfg.guid_timeout_lo_s <= loss <= cfg.guid_timeout_hi_s
-        warnings = [] if ok else [f"COM_OF_LOSS_T = {loss:g} s outside [{cfg.guid_timeout_lo_s:g}, "
-                                  f"{cfg.guid_timeout_hi_s:g}] s"]
-        if vals["NAV_DLL_ACT"] == 0:
-            warnings.append("NAV_DLL_ACT = 0: no data-link-loss failsafe on the vehicle")
-        return AttitudeControlSetup(True, vals["MPC_THR_HOVER"], loss, ok, False, False,
-                                    int(vals["NAV_DLL_ACT"]), 0, vals, tuple(warnings))
 
     # --- targets ------------------------------------------------------------------------------
 

@@ -41,6 +41,7 @@ from groundstation.core.frames import (
     rot_z_to,
     so3_log,
 )
+from groundstation.core.frontend_params import FrontEndParams
 from groundstation.core.history import AttitudeHistory
 from groundstation.core.measurement import (
     FlowEstimator,
@@ -62,55 +63,7 @@ from groundstation.core.window import cap_points_local
 
 Arr = NDArray[np.float64]
 
-
-@dataclass(frozen=True)
-class FrontEndParams:
-    theta0_rad: float = float(np.radians(20.0))
-    """window half-angle (paper: 20°)"""
-    n_points: int = 384
-    """points per window (paper: 384)"""
-    extra_zenith_rad: tuple[float, ...] = ()
-    """extra windows: their axes tilted from the main axis towards the course by these angles"""
-    estimator: FlowEstimator = FlowEstimator.LSQ
-    fit_weighting: str = "eq10"
-    """LSQ point weights: "eq10" (1/<p, eta>, the fit then reads the paper's ŵ of eq. 18-19 off the
-    normal) or "uniform" (see core.flow.fit_translational_flow)"""
-    lk_win_px: int = 21
-    lk_levels: int = 3
-    """largest pyramid level used"""
-    adaptive_levels: bool = True
-    """use only the levels the prediction error needs (retry at full depth when tracking fails)"""
-    lk_iterations: int = 30
-    lk_epsilon_px: float = 0.01
-    lk_min_eig: float = 1e-4
-    fb_check: bool = True
-    fb_max_px: float = 0.5
-    border_px: float = 2.0
-    """points closer than this to the image border are not tracked"""
-    predict_translation: bool = True
-    """add the previous pair's translational flow to the gyro prediction"""
-    predict_rotation: bool = True
-    """start LK from the rotated positions (False: plain LK from the same pixels, for comparison)"""
-    min_points: int = 24
-    """fewest inliers for a window result"""
-    fit_matrix: bool = True
-    """also fit the full planar flow matrix M = V nᵀ over all inliers (the estimator's
-    measurement)"""
-    min_coverage: float = 0.05
-    max_dt_s: float = 0.25
-    """frames further apart than this are not paired"""
-    huber_k: float = 1.5
-    reject_k: float = 4.0
-    irls_iterations: int = 3
-
-    def __post_init__(self) -> None:
-        if not 0.0 < self.theta0_rad <= np.pi / 2:
-            raise ValueError("theta0_rad must be in (0, pi/2]")
-        if self.fit_weighting not in ("eq10", "uniform"):
-            raise ValueError(
-                f"fit_weighting must be 'eq10' or 'uniform', got {self.fit_weighting!r}")
-        if self.n_points < 8 or self.lk_win_px < 5 or not 0 <= self.lk_levels <= 6:
-            raise ValueError("n_points >= 8, lk_win_px >= 5 and lk_levels in [0, 6] required")
+__all__ = ["FlowFrontEnd", "FrontEndParams", "FrontEndStats"]
 
 
 @dataclass
@@ -237,11 +190,11 @@ class FlowFrontEnd:
             return vis & (uv[:, 0] >= b - 0.5) & (uv[:, 0] <= cam.width_px - 0.5 - b) & (
                 uv[:, 1] >= b - 0.5) & (uv[:, 1] <= cam.height_px - 0.5 - b)
 
-    def _lk(self, img0: NDArray[np.uint8], img1: NDArray[np.uint8], uv0: Arr, guess: Arr,
+    def _lk(self, f0: _Frame, f1: _Frame, uv0: Arr, guess: Arr,
             levels: int) -> tuple[Arr, NDArray[np.bool_]]:
         p = self.params
         nxt, st, _ = cv2.calcOpticalFlowPyrLK(
-            img0, img1, uv0.astype(np.float32), guess.astype(np.float32).copy(),
+            f0.image, f1.image, uv0.astype(np.float32), guess.astype(np.float32).copy(),
             winSize=(p.lk_win_px, p.lk_win_px), maxLevel=levels, criteria=self._criteria,
             flags=cv2.OPTFLOW_USE_INITIAL_FLOW, minEigThreshold=p.lk_min_eig)
         return nxt.astype(np.float64), st.ravel().astype(bool)
@@ -296,11 +249,11 @@ class FlowFrontEnd:
         uv1 = np.full_like(uv0, np.nan)
         st = np.zeros(len(uv0), dtype=bool)
         if ok.any():
-            uv1[ok], st[ok] = self._lk(f0.image, f1.image, uv0[ok], uv1_pred[ok], levels)
+            uv1[ok], st[ok] = self._lk(f0, f1, uv0[ok], uv1_pred[ok], levels)
         if ok.any() and levels < p.lk_levels and st[ok].mean() < 0.5:
             self.stats.retries += 1
             levels = p.lk_levels
-            uv1[ok], st[ok] = self._lk(f0.image, f1.image, uv0[ok], uv1_pred[ok], levels)
+            uv1[ok], st[ok] = self._lk(f0, f1, uv0[ok], uv1_pred[ok], levels)
         lk_failed = int((ok & ~st).sum())
         good = ok & st & self._inside(uv1, np.asarray(np.isfinite(uv1).all(axis=1), dtype=bool))
         if good.any():
@@ -324,7 +277,7 @@ class FlowFrontEnd:
             uvb = np.full((len(idx), 2), np.nan)
             stb = np.zeros(len(idx), dtype=bool)
             if okb.any():
-                uvb[okb], stb[okb] = self._lk(f1.image, f0.image, uv1[idx[okb]], uvb_pred[okb],
+                uvb[okb], stb[okb] = self._lk(f1, f0, uv1[idx[okb]], uvb_pred[okb],
                                               back_levels)
             with np.errstate(invalid="ignore"):
                 fb_ok = okb & stb & (np.linalg.norm(uvb - uv0[idx], axis=1) <= p.fb_max_px)

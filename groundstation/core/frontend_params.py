@@ -1,0 +1,62 @@
+"""The vision front-end's parameters: windows, tracker, checks and the robust fit
+(:mod:`groundstation.core.frontend` documents the steps they tune)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from groundstation.core.measurement import FlowEstimator
+
+__all__ = ["FrontEndParams"]
+
+
+@dataclass(frozen=True)
+class FrontEndParams:
+    theta0_rad: float = float(np.radians(20.0))
+    """window half-angle (paper: 20°)"""
+    n_points: int = 384
+    """points per window (paper: 384)"""
+    extra_zenith_rad: tuple[float, ...] = ()
+    """extra windows: their axes tilted from the main axis towards the course by these angles"""
+    estimator: FlowEstimator = FlowEstimator.LSQ
+    fit_weighting: str = "eq10"
+    """LSQ point weights: "eq10" (1/<p, eta>, the fit then reads the paper's ŵ of eq. 18-19 off the
+    normal) or "uniform" (see core.flow.fit_translational_flow)"""
+    lk_win_px: int = 21
+    lk_levels: int = 3
+    """largest pyramid level used"""
+    adaptive_levels: bool = True
+    """use only the levels the prediction error needs (retry at full depth when tracking fails)"""
+    lk_iterations: int = 30
+    lk_epsilon_px: float = 0.01
+    lk_min_eig: float = 1e-4
+    fb_check: bool = True
+    fb_max_px: float = 0.5
+    border_px: float = 2.0
+    """points closer than this to the image border are not tracked"""
+    predict_translation: bool = True
+    """add the previous pair's translational flow to the gyro prediction"""
+    predict_rotation: bool = True
+    """start LK from the rotated positions (False: plain LK from the same pixels, for comparison)"""
+    min_points: int = 24
+    """fewest inliers for a window result"""
+    fit_matrix: bool = True
+    """also fit the full planar flow matrix M = V nᵀ over all inliers (the estimator's
+    measurement)"""
+    min_coverage: float = 0.05
+    max_dt_s: float = 0.25
+    """frames further apart than this are not paired"""
+    huber_k: float = 1.5
+    reject_k: float = 4.0
+    irls_iterations: int = 3
+
+    def __post_init__(self) -> None:
+        if not 0.0 < self.theta0_rad <= np.pi / 2:
+            raise ValueError("theta0_rad must be in (0, pi/2]")
+        if self.fit_weighting not in ("eq10", "uniform"):
+            raise ValueError(
+                f"fit_weighting must be 'eq10' or 'uniform', got {self.fit_weighting!r}")
+        if self.n_points < 8 or self.lk_win_px < 5 or not 0 <= self.lk_levels <= 6:
+            raise ValueError("n_points >= 8, lk_win_px >= 5 and lk_levels in [0, 6] required")
