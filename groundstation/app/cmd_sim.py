@@ -79,7 +79,9 @@ def summary_text(rep: dict) -> str:
         f"  d* expected {f(rep['d_star_m'])} m (nominal {f(rep.get('d_star_nominal_m'))} m, window tilt "
         f"{f(rep['window_tilt_deg'], '.1f')}°), final mean d {f(rep['d_final_mean_m'])} m, "
         f"rel. error {f(rep['d_final_rel_error'], '+.3f')}",
-        f"  min clearance {f(rep['min_clearance_m'])} m, RMS error {f(rep['d_rms_error_m'])} m, "
+        f"  min clearance {f(rep.get('min_clearance_following_m'))} m while following "
+        f"({f(rep['min_clearance_m'])} m airborne, take-off and landing included), "
+        f"RMS error {f(rep['d_rms_error_m'])} m, "
         f"settled after {f(rep['settle_time_s'], '.1f')} s",
         f"  frames {rep['frames_processed']} processed, {rep['frames_dropped']} dropped; loop p50 "
         f"{f(rep['loop_ms_p50'], '.2f')} ms, p99 {f(rep['loop_ms_p99'], '.2f')} ms",

@@ -37,6 +37,8 @@ class TruthPoint:
     normal_ned: tuple[float, float, float]
     p_ned: tuple[float, float, float]
     collided: bool
+    on_ground: bool = False
+    """resting on the terrain (before take-off, after landing): not counted in min_clearance_m"""
 
 
 def signed_tilt_rad(window_axis_ned: np.ndarray, normal_ned: np.ndarray, course_ned: np.ndarray) -> float:
@@ -118,8 +120,8 @@ def build_report(
     }
     if truth:
         out["collided"] = bool(any(p.collided for p in truth))
-        airborne = [p.clearance_m for p in truth]
-        out["min_clearance_m"] = float(min(airborne))
+        airborne = [p.clearance_m for p in truth if not p.on_ground]
+        out["min_clearance_m"] = float(min(airborne)) if airborne else None
     if extra:
         out.update(extra)
     if not truth or not following:

@@ -131,6 +131,7 @@ def truth_point(t_s: float, tr: Any) -> TruthPoint:
         tuple(map(float, tr.normal_ned)),
         tuple(map(float, tr.p_ned)),
         bool(tr.collided),
+        bool(getattr(tr, "on_ground", False)),
     )
 
 
