@@ -13,7 +13,8 @@ The child writes one line per message, ``KIND {json}``:
 - ``STATUS {...}`` now and then, and at the end;
 - ``ERROR {"message"}`` when the simulation died.
 
-It stops on SIGTERM / SIGINT or when its stdin closes, so it never outlives its parent.
+It stops on SIGTERM / SIGINT or when its stdin closes, so it never outlives its parent; it runs in
+its own session, so a Ctrl-C at the terminal goes to the parent alone.
 """
 
 from __future__ import annotations
@@ -149,8 +150,11 @@ class ChildProcess:
             stderr = subprocess.PIPE
         cmd = self.command()
         log.info("starting the %s process: %s", self.name, " ".join(cmd))
+        # its own session: a Ctrl-C at the terminal reaches only the ground station, which then
+        # stops in order (video, link, this process) instead of losing its vehicle first
         self.proc = subprocess.Popen(cmd, stdin=subprocess.PIPE, stdout=subprocess.PIPE,
-                                     stderr=stderr, text=True, bufsize=1, env=env, cwd=_REPO)
+                                     stderr=stderr, text=True, bufsize=1, env=env, cwd=_REPO,
+                                     start_new_session=True)
         self._reader = threading.Thread(target=self._read, name=f"{self.name}-reader", daemon=True)
         self._reader.start()
         if stderr is subprocess.PIPE:

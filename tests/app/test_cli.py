@@ -66,6 +66,62 @@ def test_bad_configuration_is_exit_code_2():
     assert p.returncode == 2 and "unknown scenario" in p.stderr
 
 
+def _wait_following(log_dir: Path, timeout_s: float = 120.0) -> Path:
+    """The run folder once its flight has reached FOLLOWING."""
+    from groundstation.app.recorder import read_signals
+
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        time.sleep(1.0)
+        runs = [p for p in log_dir.iterdir() if (p / "signals.jsonl").exists()]
+        if runs and any(r.get("type") == "transition" and r.get("new") == "FOLLOWING"
+                        for r in read_signals(runs[0])):
+            return runs[0]
+    raise AssertionError("the flight did not reach FOLLOWING")
+
+
+def _children(pid: int) -> list[int]:
+    out = []
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            fields = stat.read_text().rsplit(")", 1)[1].split()
+        except OSError:
+            continue
+        if int(fields[1]) == pid:
+            out.append(int(stat.parent.name))
+    return out
+
+
+def _alive(pid: int) -> bool:
+    try:
+        fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    except OSError:
+        return False
+    return fields[0] != "Z"
+
+
+def test_ctrl_c_mid_flight_stops_in_order(tmp_path):
+    """Ctrl-C at the terminal (SIGINT to the whole foreground process group) reaches the ground
+    station only: it ends the flight as interrupted (exit 130), prints its summary, and stops the
+    video, the link and then the simulator's process -- which must not have died first."""
+    sim = _gs("sim", "--scenario", "flat", "--headless", "--log-dir", str(tmp_path),
+              start_new_session=True)
+    try:
+        folder = _wait_following(tmp_path)
+        kids = _children(sim.pid)
+        assert kids, "the simulator runs in a child process"
+        os.killpg(sim.pid, signal.SIGINT)
+        out, _ = sim.communicate(timeout=60)
+    finally:
+        if sim.poll() is None:
+            os.killpg(sim.pid, signal.SIGKILL)
+    assert sim.returncode == 130, out
+    assert "exit interrupted" in out, out
+    assert "lost" not in out, out  # neither video nor link went before the ground station stopped
+    assert not any(_alive(k) for k in kids)
+    assert (folder / "config.toml").exists() and (folder / "flight.tlog").stat().st_size > 0
+
+
 def test_kill_9_mid_flight_leaves_a_readable_log(tmp_path):
     from pymavlink import mavutil
 
@@ -74,20 +130,16 @@ def test_kill_9_mid_flight_leaves_a_readable_log(tmp_path):
     sim = _gs("sim", "--scenario", "flat", "--headless", "--log-dir", str(tmp_path),
               "--web", "127.0.0.1:0", start_new_session=True)
     try:
-        deadline = time.monotonic() + 120
-        folder = None
-        while time.monotonic() < deadline:
-            time.sleep(1.0)
-            runs = [p for p in tmp_path.iterdir() if (p / "signals.jsonl").exists()]
-            if runs and any(r.get("type") == "transition" and r.get("new") == "FOLLOWING"
-                            for r in read_signals(runs[0])):
-                folder = runs[0]
-                break
-        assert folder is not None, "the flight did not reach FOLLOWING"
+        folder = _wait_following(tmp_path)
         time.sleep(3.0)
+        kids = _children(sim.pid)
         os.kill(sim.pid, signal.SIGKILL)
         t_kill = time.monotonic()
         sim.wait(10)
+        # the simulator's process sees its stdin close and stops: it never outlives the station
+        while any(_alive(k) for k in kids) and time.monotonic() < t_kill + 10.0:
+            time.sleep(0.1)
+        assert kids and not any(_alive(k) for k in kids)
     finally:
         if sim.poll() is None:
             os.killpg(sim.pid, signal.SIGKILL)
