@@ -17,7 +17,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 
 from groundstation.app.fsm import AIRBORNE, FlightState, Fsm
-from groundstation.app.requests import Request, RequestKind, RequestResult
+from groundstation.app.supervisor_requests import SupervisorRequests
 from groundstation.app.supervisor_types import (
     Action,
     ActionKind,
@@ -26,7 +26,6 @@ from groundstation.app.supervisor_types import (
     Observations,
     Pending,
 )
-from groundstation.app.validation import check_gains, check_setpoints
 from groundstation.config import Config
 from groundstation.config.flight import ClearanceAction, FallbackMode, TakeoffMethod
 from groundstation.core.safety import (
@@ -40,7 +39,7 @@ from groundstation.core.types import FlightMode, VehicleStatus
 
 
 @dataclass
-class Supervisor:
+class Supervisor(SupervisorRequests):
     cfg: Config
     fsm: Fsm
     emit: Callable[[Action], None]
@@ -70,91 +69,6 @@ class Supervisor:
         c = self.cfg.control
         self.kp, self.kd = c.kp, c.kd
         self.omega_star, self.v_star_mps = c.omega_star, c.v_star_mps
-
-    # --- requests ---------------------------------------------------------------------------------
-
-    def request(self, req: Request, obs: Observations) -> RequestResult:
-        s = self.fsm.state
-        k = req.kind
-        if k in (RequestKind.ABORT, RequestKind.LAND):
-            if s in AIRBORNE or (obs.status is not None and obs.status.armed and s is not FlightState.ARMED):
-                self._fallback(obs.t_s, FallbackMode.LAND, f"operator {k.value}", FlightState.LANDING)
-                return RequestResult(True, "landing")
-            if s is FlightState.ARMED:
-                self._do(obs.t_s, Action(ActionKind.DISARM, reason=f"operator {k.value} on the ground"))
-                return RequestResult(True, "disarming (on the ground)")
-            return RequestResult(False, f"nothing to abort in state {s.value}")
-        if k is RequestKind.ARM:
-            if s is not FlightState.READY:
-                why = (
-                    "pre-flight checks have not passed"
-                    if s is FlightState.CONNECTED
-                    else f"state is {s.value}"
-                )
-                return RequestResult(False, f"cannot arm: {why}")
-            self._arm_deadline = obs.t_s + self.cfg.flight.arm_timeout_s
-            self._arm_next_try = obs.t_s
-            mode = (
-                FlightMode.GUIDED
-                if self.cfg.flight.takeoff_method is TakeoffMethod.GUIDED
-                else FlightMode.GUIDED_NOGPS
-            )
-            self._set_mode(obs.t_s, mode, "arming")
-            return RequestResult(True, "arming (retrying while the vehicle reports pre-arm failures)")
-        if k is RequestKind.DISARM:
-            airborne = s in AIRBORNE and not (obs.height_m is not None and obs.height_m < 0.15)
-            if airborne and not req.override:
-                return RequestResult(False, "vehicle is airborne: land first (or force)")
-            self._do(obs.t_s, Action(ActionKind.DISARM, force=req.override, reason="operator disarm"))
-            return RequestResult(True, "disarming")
-        if k is RequestKind.TAKEOFF:
-            if s is not FlightState.ARMED:
-                return RequestResult(False, f"cannot take off in state {s.value} (arm first)")
-            h = float(req.values.get("height_m", self.cfg.flight.takeoff_height_m))
-            if not 0.2 <= h <= 50.0:
-                return RequestResult(False, f"take-off height {h} m outside [0.2, 50] m")
-            self._takeoff_height = h
-            if self.cfg.flight.takeoff_method is TakeoffMethod.GUIDED:
-                self._do(obs.t_s, Action(ActionKind.TAKEOFF, value=h, reason="operator take-off"))
-            self.fsm.go(
-                obs.t_s,
-                FlightState.TAKEOFF,
-                f"take-off to {h:.2f} m ({self.cfg.flight.takeoff_method.value})",
-            )
-            return RequestResult(True, f"taking off to {h:.2f} m")
-        if k is RequestKind.ENGAGE:
-            if s is not FlightState.HOVER:
-                return RequestResult(False, f"cannot engage in state {s.value} (take off first)")
-            why = check_gains(self.kp, self.kd, self.cfg.control, self.cfg.window, req.override)
-            if why:
-                return RequestResult(False, f"engage refused: {why}")
-            self._engage(obs.t_s, "operator engage" + (" (override of region (23))" if req.override else ""))
-            return RequestResult(True, "terrain following")
-        if k is RequestKind.DISENGAGE:
-            if s not in (FlightState.FOLLOWING, FlightState.CLIMB, FlightState.HOLD):
-                return RequestResult(False, f"not following (state {s.value})")
-            self.engaged_at_s = None
-            self.fsm.go(obs.t_s, FlightState.HOVER, "operator disengage: holding level")
-            return RequestResult(True, "holding")
-        if k is RequestKind.SET_GAINS:
-            kp = float(req.values.get("kp", self.kp))
-            kd = float(req.values.get("kd", self.kd))
-            why = check_gains(kp, kd, self.cfg.control, self.cfg.window, req.override)
-            if why:
-                return RequestResult(False, why)
-            self.kp, self.kd = kp, kd
-            self._reset_lyapunov(obs.t_s)
-            return RequestResult(True, f"kP = {kp:g}, kD = {kd:g}")
-        if k is RequestKind.SET_SETPOINTS:
-            w = float(req.values.get("omega_star", self.omega_star))
-            v = float(req.values.get("v_star_mps", self.v_star_mps))
-            why = check_setpoints(w, v)
-            if why:
-                return RequestResult(False, why)
-            self.omega_star, self.v_star_mps = w, v
-            self._reset_lyapunov(obs.t_s)
-            return RequestResult(True, f"ω* = {w:g} 1/s, v* = {v:g} m/s (d* = {v / w:.2f} m)")
-        return RequestResult(False, f"unknown request {k}")
 
     # --- the periodic step ------------------------------------------------------------------------
 
