@@ -39,6 +39,26 @@ def _shade(ax: Any, spans: list[tuple[float, float]], t0: float) -> None:
         ax.axvspan(a - t0, b - t0, color="0.92", zorder=0)
 
 
+def _save(fig: Any, path: Path, written: list[Path]) -> None:
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    written.append(path)
+
+
+def _time_axes(fig: Any, axes: Any, ylabels: tuple[str, ...], xlabel: str, title: str,
+               spans: list[tuple[float, float]], t0: float, path: Path, written: list[Path]) -> None:
+    """Shade the following spans, label, grid and save a column of time plots."""
+    for ax, lab in zip(axes, ylabels, strict=True):
+        _shade(ax, spans, t0)
+        ax.set_ylabel(lab)
+        ax.grid(True, alpha=0.3)
+        ax.legend(loc="upper right")
+    axes[-1].set_xlabel(xlabel)
+    axes[0].set_title(title)
+    _save(fig, path, written)
+
+
 def write_plots(folder: str | Path, out_dir: str | Path) -> list[Path]:
     """Write trajectory.png (Fig. 3), distance_flow.png (Fig. 4), speed_flow.png (Fig. 6)."""
     folder, out = Path(folder), Path(out_dir)
@@ -70,10 +90,7 @@ def write_plots(folder: str | Path, out_dir: str | Path) -> list[Path]:
     ax.legend()
     ax.grid(True, alpha=0.3)
     ax.set_aspect("equal" if truth else "auto")
-    written.append(out / "trajectory.png")
-    fig.tight_layout()
-    fig.savefig(written[-1], dpi=110)
-    plt.close(fig)
+    _save(fig, out / "trajectory.png", written)
 
     # Fig. 4: distance and flows
     fig, axes = plt.subplots(3, 1, figsize=(8, 7), sharex=True)
@@ -93,17 +110,9 @@ def write_plots(folder: str | Path, out_dir: str | Path) -> list[Path]:
         wt = np.array([b for _, b in w])
         axes[1].plot(tw, wt[:, 0], "b-", lw=1, label="w_x")
         axes[2].plot(tw, wt[:, 2], "b-", lw=1, label="w_z")
-    for ax, lab in zip(axes, ("d (m)", "w_x (1/s)", "w_z (1/s)"), strict=True):
-        _shade(ax, spans, t0)
-        ax.set_ylabel(lab)
-        ax.grid(True, alpha=0.3)
-        ax.legend(loc="upper right")
-    axes[-1].set_xlabel("t (s); shaded: terrain following")
-    axes[0].set_title("distance and translational flow (cf. paper Fig. 4)")
-    written.append(out / "distance_flow.png")
-    fig.tight_layout()
-    fig.savefig(written[-1], dpi=110)
-    plt.close(fig)
+    _time_axes(fig, axes, ("d (m)", "w_x (1/s)", "w_z (1/s)"), "t (s); shaded: terrain following",
+               "distance and translational flow (cf. paper Fig. 4)", spans, t0,
+               out / "distance_flow.png", written)
 
     # Fig. 6: forward speed and forward flow
     fig, axes = plt.subplots(2, 1, figsize=(8, 5), sharex=True)
@@ -117,15 +126,7 @@ def write_plots(folder: str | Path, out_dir: str | Path) -> list[Path]:
         axes[1].plot(tt, [r["omega_star"] for r in ticks], "r:", label="ω*")
     if w:
         axes[1].plot(tw, wt[:, 0], "b-", lw=1, label="w_x")
-    for ax, lab in zip(axes, ("forward speed (m/s)", "w_x (1/s)"), strict=True):
-        _shade(ax, spans, t0)
-        ax.set_ylabel(lab)
-        ax.grid(True, alpha=0.3)
-        ax.legend(loc="upper right")
-    axes[-1].set_xlabel("t (s)")
-    axes[0].set_title("forward speed and forward flow (cf. paper Fig. 6)")
-    written.append(out / "speed_flow.png")
-    fig.tight_layout()
-    fig.savefig(written[-1], dpi=110)
-    plt.close(fig)
+    _time_axes(fig, axes, ("forward speed (m/s)", "w_x (1/s)"), "t (s)",
+               "forward speed and forward flow (cf. paper Fig. 6)", spans, t0,
+               out / "speed_flow.png", written)
     return written
