@@ -8,7 +8,7 @@ monotonic clock, given by a :class:`Clock` (the real one, or the simulator's tic
 from __future__ import annotations
 
 import enum
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Protocol, runtime_checkable
 
@@ -27,8 +27,25 @@ from groundstation.core.types import (
     VelocitySample,
 )
 
-MessageTap = Callable[[bool, float, bytes], None]
-"""``tap(outgoing, t_ground_s, raw_bytes)``: one whole MAVLink message as sent or received."""
+
+@dataclass(frozen=True, slots=True)
+class RawMessage:
+    """One whole MAVLink message as sent or received (for the .tlog flight log)."""
+
+    outgoing: bool
+    t_s: float
+    """ground time it was written or read"""
+    raw: bytes
+
+
+@dataclass(frozen=True, slots=True)
+class SendTiming:
+    """How long sending one attitude target took in the driver (perf-counter durations)."""
+
+    encode_s: float
+    """packing the message"""
+    write_s: float
+    """handing the bytes to the transport"""
 
 
 @runtime_checkable
@@ -58,10 +75,6 @@ class CommandRejected(LinkError):
         super().__init__(message)
         self.reasons = tuple(reasons)
         self.result = result
-
-
-class StaleData(LinkError):
-    """A value needed now is older than allowed."""
 
 
 class VideoLost(Exception):
@@ -191,37 +204,8 @@ class LinkHealth:
     """rates asked for (after the vehicle's rounding: ArduPilot stores whole milliseconds)"""
 
 
-class VehicleLink(Protocol):
-    """One autopilot over MAVLink (ArduPilot via pymavlink, PX4 via MAVSDK).
-
-    Nothing raises out of the reader: bad input is dropped and counted in :meth:`health`. Commands
-    return :class:`CommandResult` or raise :class:`LinkLost` when the link is gone.
-    """
-
-    def connect(self, timeout_s: float = 10.0) -> VehicleIdentity:
-        """Open the transport, wait for the autopilot's heartbeat, start heartbeats and clock sync."""
-        ...
-
-    def close(self) -> None: ...
-
-    @property
-    def identity(self) -> VehicleIdentity | None:
-        """The autopilot found by :meth:`connect` (None before)."""
-        ...
-
-    def prepare_attitude_control(self, timeout_s: float = 10.0) -> AttitudeControlSetup:
-        """Pre-flight: read and set the parameters the attitude-target path depends on (ArduPilot:
-        GUID_OPTIONS bit 3, ATC_ANGLE_BOOST, MOT_THST_HOVER, GUID_TIMEOUT, FS_GCS_ENABLE) and load
-        the hover throttle parameter as the starting newton-to-throttle map."""
-        ...
-
-    def poll(self) -> list[LinkSample]:
-        """Every sample received since the last call, oldest first (non-blocking)."""
-        ...
-
-    def request_rates(self, rates_hz: Mapping[str, float]) -> dict[str, bool]:
-        """Ask for message rates by MAVLink message name; returns which requests were accepted."""
-        ...
+class VehicleCommands(Protocol):
+    """``link.commands``: the blocking commands (run on the flight's command worker, never on the loop)."""
 
     def arm(self, timeout_s: float = 5.0) -> CommandResult: ...
 
@@ -235,25 +219,71 @@ class VehicleLink(Protocol):
         """The vehicle's own take-off (ArduPilot: NAV_TAKEOFF in GUIDED)."""
         ...
 
-    def get_param(self, name: str, timeout_s: float = 3.0) -> float: ...
 
-    def set_param(self, name: str, value: float, timeout_s: float = 3.0) -> float:
+class VehicleParams(Protocol):
+    """``link.params``: the parameter protocol and the pre-flight set-up that rests on it."""
+
+    def get(self, name: str, timeout_s: float = 3.0) -> float: ...
+
+    def set(self, name: str, value: float, timeout_s: float = 3.0) -> float:
         """Set and return the value the vehicle confirmed."""
+        ...
+
+    def prepare_attitude_control(self, timeout_s: float = 10.0) -> AttitudeControlSetup:
+        """Pre-flight: read and set the parameters the attitude-target path depends on (ArduPilot:
+        GUID_OPTIONS bit 3, ATC_ANGLE_BOOST, MOT_THST_HOVER, GUID_TIMEOUT, FS_GCS_ENABLE) and load
+        the hover throttle parameter as the starting newton-to-throttle map."""
+        ...
+
+
+class VehicleLink(Protocol):
+    """One autopilot over MAVLink (ArduPilot via pymavlink, PX4 via MAVSDK), composed like
+    MAVSDK's plugins: the link itself (connection, samples, targets, health), ``link.commands`` and
+    ``link.params``.
+
+    Nothing raises out of the reader: bad input is dropped and counted in :meth:`health`. Commands
+    return :class:`CommandResult` or raise :class:`LinkLost` when the link is gone.
+    """
+
+    @property
+    def commands(self) -> VehicleCommands: ...
+
+    @property
+    def params(self) -> VehicleParams: ...
+
+    def connect(self, timeout_s: float = 10.0) -> VehicleIdentity:
+        """Open the transport, wait for the autopilot's heartbeat, start heartbeats and clock sync."""
+        ...
+
+    def close(self) -> None: ...
+
+    @property
+    def identity(self) -> VehicleIdentity | None:
+        """The autopilot found by :meth:`connect` (None before)."""
+        ...
+
+    def poll(self) -> list[LinkSample]:
+        """Every sample received since the last call, oldest first (non-blocking)."""
+        ...
+
+    def take_messages(self) -> list[RawMessage]:
+        """Every whole MAVLink message sent or received since the last call, oldest first, for the
+        flight log (the loop drains it each iteration). Bounded: when nobody takes them the oldest
+        are dropped and counted in ``health().counters["raw_dropped"]``. Drivers without raw access
+        (MAVSDK) return what they have (possibly nothing)."""
+        ...
+
+    def request_rates(self, rates_hz: Mapping[str, float]) -> dict[str, bool]:
+        """Ask for message rates by MAVLink message name; returns which requests were accepted."""
         ...
 
     def set_hover_throttle(self, hover_throttle: float, hover_thrust_n: float) -> None:
         """Newton-to-throttle map for targets: throttle = hover_throttle * thrust_n / hover_thrust_n."""
         ...
 
-    def send_attitude_target(self, cmd: AttitudeCommand) -> None:
+    def send_attitude_target(self, cmd: AttitudeCommand) -> SendTiming:
         """Attitude + thrust target (ArduPilot SET_ATTITUDE_TARGET with GUID_OPTIONS bit 3; PX4
-        offboard attitude). Never blocks on the network."""
-        ...
-
-    def set_message_tap(self, tap: MessageTap | None) -> None:
-        """Register a callback receiving every raw MAVLink message in both directions (for the .tlog
-        flight log): ``tap(outgoing, t_ground_s, raw_bytes)``. Called from the I/O thread; must not
-        block. Drivers without raw access (MAVSDK) may call it for nothing."""
+        offboard attitude). Never blocks on the network. Returns how long encoding and writing took."""
         ...
 
     def to_ground_time(self, t_vehicle_s: float) -> float:
@@ -279,6 +309,9 @@ class VideoFrame:
     """arrival on the ground monotonic clock"""
     image: NDArray[np.uint8]
     """(H, W) grey or (H, W, 3) BGR"""
+    decode_s: float = 0.0
+    """how long decoding the image took after its bytes arrived (perf-counter duration; 0 when the
+    source cannot tell, e.g. an in-process renderer)"""
 
 
 @dataclass(frozen=True)
