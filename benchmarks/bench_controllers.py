@@ -24,12 +24,12 @@ import time
 
 import numpy as np
 
-from groundstation.app.report import settle_and_rms, signed_tilt_rad
-from groundstation.app.session import close_run, fly_sim
+from groundstation.cli.session import close_run, fly_sim
 from groundstation.config import load_scenario
 from groundstation.config.sections import SlopeMode
 from groundstation.core.theory import equilibrium_factor_A
 from groundstation.core.window import window_lambda
+from groundstation.logs.report import settle_and_rms, signed_tilt_rad
 
 LAWS = ("herisse", "linear_flow", "rangefinder")
 

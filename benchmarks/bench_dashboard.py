@@ -33,9 +33,9 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from groundstation.app.fsm import FlightState  # noqa: E402
-from groundstation.app.requests import Request, RequestKind  # noqa: E402
 from groundstation.config import load_scenario  # noqa: E402
+from groundstation.flight.fsm import FlightState  # noqa: E402
+from groundstation.flight.requests import Request, RequestKind  # noqa: E402
 from tests.web.headless import Browser, browser_cpus, chromium_missing, open_sim_flight, wait_for  # noqa: E402
 from web import start_dashboard  # noqa: E402
 

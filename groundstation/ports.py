@@ -344,3 +344,56 @@ class VideoSource(Protocol):
         ...
 
     def health(self) -> VideoHealth: ...
+
+
+# --- simulation truth -------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True, slots=True, eq=False)
+class TruthSample:
+    """Simulation only: the simulator's truth now (for the ideal-rangefinder baseline, the KNOWN
+    slope mode, the flight log and the dashboard). A real flight has none."""
+
+    p_ned: NDArray[np.float64]
+    """(3,) position of the centre of mass, m"""
+    v_ned: NDArray[np.float64]
+    """(3,) velocity, m/s"""
+    q_ned_frd: NDArray[np.float64]
+    """(4,) attitude, wxyz"""
+    clearance_m: float
+    """orthogonal distance to the terrain plane below"""
+    normal_ned: NDArray[np.float64]
+    """(3,) unit normal of that plane, into the terrain"""
+    w_ned: NDArray[np.float64] | None = None
+    """(3,) true translational flow v/d, 1/s"""
+    collided: bool = False
+
+
+@dataclass(frozen=True, slots=True, eq=False)
+class TerrainFacet:
+    """One bounded plane of the true terrain, ``X = origin + u axis_u + v axis_v`` (dashboard)."""
+
+    normal_ned: NDArray[np.float64]
+    origin_ned: NDArray[np.float64]
+    axis_u_ned: NDArray[np.float64]
+    """unit, in-plane, along the profile"""
+    axis_v_ned: NDArray[np.float64]
+    """unit, in-plane, across the profile"""
+    u_min_m: float
+    u_max_m: float
+
+    @property
+    def vertical(self) -> bool:
+        return abs(float(self.normal_ned[2])) < 1e-9
+
+
+class TruthSource(Protocol):
+    """What a flight on a simulated vehicle knows of the truth (the simulator, the SITL bridge)."""
+
+    def current(self) -> TruthSample | None:
+        """The truth now (None until the simulator has reported one)."""
+        ...
+
+    def terrain(self) -> tuple[TerrainFacet, ...]:
+        """The true terrain in the flight's frame (empty until it can be placed)."""
+        ...

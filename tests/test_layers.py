@@ -1,8 +1,9 @@
-"""The dependency rule (STYLE.md "Layers"): a lower layer never imports a higher one.
+"""The dependency rule (STYLE.md "Layers"), enforced on the imports, not on file names.
 
-core < config, ports < drivers < app < web < cli (the CLI's subcommands live in
-groundstation/app/cmd_*.py and count as the CLI layer). The core also stays pure: no sockets, threads,
-files, environment or clock reads.
+Each package may import only the packages listed for it: the pure core nothing of ours; the flight
+loop and the logs neither drivers, nor the dashboard, nor the CLI; the dashboard no driver; only the
+CLI composes them all. The core also stays pure: no sockets, threads, files, environment or clock
+reads.
 """
 
 import ast
@@ -11,14 +12,26 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 
-LAYERS = {
-    "groundstation.core": 0,
-    "groundstation.config": 1,
-    "groundstation.ports": 1,
-    "drivers": 2,
-    "groundstation.app": 3,
-    "web": 4,
-    "groundstation.cli": 5,
+CORE = "groundstation.core"
+CONFIG = "groundstation.config"
+PORTS = "groundstation.ports"
+FLIGHT = "groundstation.flight"
+LOGS = "groundstation.logs"
+CLI = "groundstation.cli"
+DRIVERS = "drivers"
+WEB = "web"
+PACKAGES = (CORE, CONFIG, PORTS, FLIGHT, LOGS, CLI, DRIVERS, WEB)
+
+#: package -> the packages of ours it may import (besides itself)
+ALLOWED = {
+    CORE: set(),
+    CONFIG: {CORE},
+    PORTS: {CORE, CONFIG},
+    DRIVERS: {CORE, CONFIG, PORTS},
+    FLIGHT: {CORE, CONFIG, PORTS},
+    LOGS: {CORE, CONFIG, PORTS, FLIGHT},
+    WEB: {CORE, CONFIG, PORTS, FLIGHT},
+    CLI: {CORE, CONFIG, PORTS, FLIGHT, LOGS, DRIVERS, WEB},
 }
 FORBIDDEN_IN_CORE = {
     "socket",
@@ -37,18 +50,15 @@ FORBIDDEN_IN_CORE = {
 }
 
 
-def _layer_of(module: str) -> int | None:
-    if module.startswith("groundstation.app.cmd_"):
-        return LAYERS["groundstation.cli"]  # the subcommands are the CLI layer
-    best = None
-    for prefix, level in LAYERS.items():
-        if module == prefix or module.startswith(prefix + "."):
-            if best is None or len(prefix) > len(best[0]):
-                best = (prefix, level)
-    return None if best is None else best[1]
+def _package_of(module: str) -> str | None:
+    for pkg in PACKAGES:
+        if module == pkg or module.startswith(pkg + "."):
+            return pkg
+    return None
 
 
 def _imports(path: Path) -> list[str]:
+    """Every absolute import, including those inside functions and ``if TYPE_CHECKING:``."""
     tree = ast.parse(path.read_text(), filename=str(path))
     out = []
     for node in ast.walk(tree):
@@ -56,12 +66,13 @@ def _imports(path: Path) -> list[str]:
             out += [a.name for a in node.names]
         elif isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
             out.append(node.module)
+            out += [f"{node.module}.{a.name}" for a in node.names if node.module == "groundstation"]
     return out
 
 
 def _modules():
-    for pkg in ("groundstation", "drivers", "web"):
-        for path in sorted((ROOT / pkg).rglob("*.py")):
+    for top in ("groundstation", "drivers", "web"):
+        for path in sorted((ROOT / top).rglob("*.py")):
             rel = path.relative_to(ROOT).with_suffix("")
             parts = list(rel.parts)
             if parts[-1] == "__init__":
@@ -69,23 +80,36 @@ def _modules():
             yield ".".join(parts), path
 
 
-def test_no_upward_imports():
+def test_every_module_belongs_to_a_layer():
+    stray = [mod for mod, _ in _modules() if mod != "groundstation" and _package_of(mod) is None]
+    assert not stray, f"modules outside the layered packages: {stray}"
+
+
+def test_imports_follow_the_layers():
     violations = []
     for mod, path in _modules():
-        own = _layer_of(mod)
+        own = _package_of(mod)
         if own is None:
             continue
         for imp in _imports(path):
-            target = _layer_of(imp)
-            if target is not None and target > own:
-                violations.append(f"{mod} (layer {own}) imports {imp} (layer {target})")
+            target = _package_of(imp)
+            if target is not None and target != own and target not in ALLOWED[own]:
+                violations.append(f"{mod} imports {imp}")
     assert not violations, "\n".join(violations)
+
+
+def test_the_rule_catches_a_violation(tmp_path):
+    """The checker itself: a flight module importing a driver is reported."""
+    bad = tmp_path / "bad.py"
+    bad.write_text("def f():\n    from drivers.sim.terrain import Terrain\n    return Terrain\n")
+    assert "drivers.sim.terrain" in _imports(bad)
+    assert _package_of("drivers.sim.terrain") not in ALLOWED[FLIGHT]
 
 
 def test_core_is_pure():
     problems = []
     for mod, path in _modules():
-        if not mod.startswith("groundstation.core"):
+        if _package_of(mod) != CORE:
             continue
         for imp in _imports(path):
             if imp.split(".")[0] in FORBIDDEN_IN_CORE or imp in FORBIDDEN_IN_CORE:
@@ -95,13 +119,3 @@ def test_core_is_pure():
             if re.search(pat, src):
                 problems.append(f"{mod} uses {pat}")
     assert not problems, "\n".join(problems)
-
-
-def test_core_does_not_import_drivers_web_or_app():
-    for mod, path in _modules():
-        if mod.startswith("groundstation.core"):
-            for imp in _imports(path):
-                assert not imp.startswith(("drivers", "web", "groundstation.app", "groundstation.cli")), (
-                    mod,
-                    imp,
-                )

@@ -19,8 +19,8 @@ from typing import Any
 
 import viser
 
-from groundstation.app.requests import Request, RequestKind, RequestResult
-from groundstation.app.validation import check_gains, check_setpoints, region_for
+from groundstation.flight.requests import Request, RequestKind, RequestResult
+from groundstation.flight.validation import check_gains, check_setpoints, region_for
 from web.access import AccessControl, Handover
 from web.panels import AMBER, GREEN, GREY, RED, badge
 

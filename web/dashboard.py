@@ -20,8 +20,8 @@ from typing import Any
 
 import viser
 
-from groundstation.app.snapshot import AppSnapshot
 from groundstation.config.web import WebConfig
+from groundstation.flight.snapshot import AppSnapshot
 from web import camera, panels
 from web.access import AccessControl, Handover, check_bind
 from web.controls import Containers, TabControls

@@ -10,8 +10,8 @@ import math
 from html import escape
 from typing import Any
 
-from groundstation.app.fsm import AIRBORNE, FlightState
-from groundstation.app.snapshot import AppSnapshot
+from groundstation.flight.fsm import AIRBORNE, FlightState
+from groundstation.flight.snapshot import AppSnapshot
 
 GREEN = "#2f9e44"
 RED = "#e03131"

@@ -13,7 +13,7 @@ import numpy as np
 import viser
 import viser.uplot as uplot
 
-from groundstation.app.snapshot import AppSnapshot
+from groundstation.flight.snapshot import AppSnapshot
 
 # columns of the ring
 T, D, D_STAR, D_TRUE, WX, W_STAR, WZ, THRUST, TILT = range(9)

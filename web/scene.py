@@ -2,26 +2,26 @@
 camera frustum, and the simulator's truth alongside.
 
 Everything lives in the NED world of the vehicle's local position (the simulator's world frame has
-the same origin: the centre of mass at the start). The true terrain is drawn from the
-configuration's ``sim.terrain`` profile, placed with one truth sample (its clearance fixes the
-profile's height); without truth (a real vehicle) only the estimated plane under the vehicle is
-drawn.
+the same origin: the centre of mass at the start). The true terrain comes with the snapshot
+(``AppSnapshot.terrain``, placed by the simulation's truth source); without truth (a real vehicle)
+only the estimated plane under the vehicle is drawn.
 """
 
 from __future__ import annotations
 
 import logging
 import math
+from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
 import viser
 
-from drivers.sim.terrain import Plane, Terrain
-from groundstation.app.snapshot import AppSnapshot
 from groundstation.config import Config
 from groundstation.config.sections import SlopeMode
 from groundstation.core.frames import E3, normalize, rot_to_quat
+from groundstation.flight.snapshot import AppSnapshot
+from groundstation.ports import TerrainFacet
 
 log = logging.getLogger(__name__)
 
@@ -31,21 +31,7 @@ CONE_RGB = (240, 140, 0)
 N_RIM = 24
 
 
-def terrain_from_truth(cfg: Config, truth: Any) -> Terrain | None:
-    """The configured profile, shifted vertically so that its clearance matches ``truth``."""
-    try:
-        base = Terrain.from_config(cfg.sim.terrain, z0_ned=0.0)
-        p = np.asarray(truth.p_ned, dtype=float)
-        pl = base.plane_below(p)
-        nz = float(pl.normal_ned[2])
-        shift = (float(truth.clearance_m) - pl.distance(p)) / nz
-        return Terrain.from_config(cfg.sim.terrain, z0_ned=shift)
-    except (AttributeError, TypeError, ValueError, ZeroDivisionError) as exc:
-        log.warning("cannot place the true terrain: %s", exc)
-        return None
-
-
-def plane_quad(pl: Plane, u_lo: float, u_hi: float, half_width_m: float) -> np.ndarray:
+def plane_quad(pl: TerrainFacet, u_lo: float, u_hi: float, half_width_m: float) -> np.ndarray:
     """(4, 3) corners of a facet clipped to [u_lo, u_hi] along its profile axis."""
     corners = []
     for u, v in (
@@ -59,12 +45,12 @@ def plane_quad(pl: Plane, u_lo: float, u_hi: float, half_width_m: float) -> np.n
 
 
 def terrain_mesh(
-    terrain: Terrain, extent_m: float, half_width_m: float
+    terrain: Sequence[TerrainFacet], extent_m: float, half_width_m: float
 ) -> tuple[np.ndarray, np.ndarray]:
     """Vertices and faces of the facets within ``extent_m`` of the start along the course."""
     verts: list[np.ndarray] = []
     faces: list[list[int]] = []
-    for pl in terrain.planes:
+    for pl in terrain:
         u_lo = max(pl.u_min_m, -extent_m)
         u_hi = min(pl.u_max_m, extent_m + (0.0 if math.isinf(pl.u_min_m) else pl.u_min_m))
         if pl.vertical:
@@ -80,11 +66,11 @@ def terrain_mesh(
 
 
 def terrain_lines(
-    terrain: Terrain, extent_m: float, half_width_m: float, spacing_m: float = 1.0
+    terrain: Sequence[TerrainFacet], extent_m: float, half_width_m: float, spacing_m: float = 1.0
 ) -> np.ndarray:
     """(N, 2, 3) grid lines on the facets: depth cues on the untextured surface."""
     segs: list[np.ndarray] = []
-    for pl in terrain.planes:
+    for pl in terrain:
         u_lo = pl.u_min_m if pl.vertical else max(pl.u_min_m, -extent_m)
         u_hi = pl.u_max_m if pl.vertical else min(pl.u_max_m, extent_m)
         if not u_hi > u_lo:
@@ -223,10 +209,9 @@ class Scene:
         server.initial_camera.position = (-2.2, -2.6, -2.2)
         server.initial_camera.look_at = (1.0, 0.0, -0.6)
 
-    def _setup_truth(self, truth: Any) -> None:
+    def _setup_truth(self, terrain: Sequence[TerrainFacet]) -> None:
         sc = self.sc
-        terrain = terrain_from_truth(self.cfg, truth)
-        if terrain is not None:
+        if terrain:
             v, f = terrain_mesh(terrain, self.extent_m, self.half_width_m)
             lines = terrain_lines(terrain, self.extent_m, self.half_width_m)
             if len(lines):
@@ -263,7 +248,7 @@ class Scene:
         p = s.position_ned
         truth = s.truth
         if truth is not None and not self.terrain_drawn:
-            self._setup_truth(truth)
+            self._setup_truth(s.terrain)
         if p is not None:
             pos = tuple(float(x) for x in p)
             self.vehicle.position = pos

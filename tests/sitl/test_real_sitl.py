@@ -128,7 +128,7 @@ def test_arm_take_off_hover_and_land_through_real_arducopter(tmp_path):
 def test_paper_experiment_converges_through_real_arducopter(tmp_path):
     """The whole scenario, flown by the ground station's flight application over SITL's MAVLink
     port: no collision, and the final height within 10 % of the expected d* (eq. 21)."""
-    from groundstation.app.cmd_sitl import SitlRun, sitl_overrides
+    from groundstation.cli.sitl import SitlRun, sitl_overrides
 
     overrides = sitl_overrides([])
     cfg = load_scenario("paper-experiment", overrides)

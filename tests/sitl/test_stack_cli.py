@@ -14,8 +14,8 @@ import pytest
 from drivers.sitl.mixer import read_parm_file
 from drivers.sitl.process import ArduPilotProcess, SitlError, free_instance, port_free
 from drivers.sitl.stack import SitlStack, SitlStackOptions, home_arg, scenario_params
-from groundstation.app.cmd_sitl import parse_ap_params, sitl_overrides
 from groundstation.cli import main
+from groundstation.cli.sitl import parse_ap_params, sitl_overrides
 from groundstation.config import ConfigError, load_scenario
 
 from .test_process import FAKE, _alive

@@ -10,7 +10,7 @@ import cv2
 import numpy as np
 import pytest
 
-from groundstation.app.cmd_calibrate import collect_views
+from groundstation.cli.calibrate import collect_views
 from groundstation.config import load_config
 from groundstation.core.calibration import BoardSpec, ViewSelector, calibrate, find_board
 from groundstation.core.camera import CameraKind, cam_to_pixel, pixel_to_cam_ray

@@ -1,7 +1,7 @@
 """Helpers shared by the browser tests and benchmarks/bench_dashboard.py.
 
 - :func:`open_sim_flight`: the built-in simulator on real sockets (MAVLink over UDP, MJPEG video)
-  with a connected, running flight application (groundstation.app.session).
+  with a connected, running flight application (groundstation.cli.session).
 - :class:`Browser`: Debian chromium, headless, through Playwright (recipe of shared/VISER.md).
   Chromium is confined to one CPU (the last) when the machine has several, so its software WebGL
   does not starve the simulator and the flight loop on a small machine; pages are opened with
@@ -62,7 +62,7 @@ class SimFlight:
 def open_sim_flight(cfg: Any) -> SimFlight:
     """Simulator (real time, real sockets, its own process) plus a connected, started FlightApp;
     no plan runs: the page is the operator."""
-    from groundstation.app.session import start_sim_flight
+    from groundstation.cli.session import start_sim_flight
 
     run, sim = start_sim_flight(cfg, lockstep=False)
     return SimFlight(cfg, sim, run.app)

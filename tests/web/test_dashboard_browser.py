@@ -12,8 +12,8 @@ import time
 
 import pytest
 
-from groundstation.app.fsm import FlightState
 from groundstation.core.types import FlightMode
+from groundstation.flight.fsm import FlightState
 from tests.web.headless import Browser, chromium_missing, screenshot, wait_for
 from web import start_dashboard
 

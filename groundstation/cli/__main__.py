@@ -1,0 +1,5 @@
+import sys
+
+from groundstation.cli.main import main
+
+sys.exit(main())

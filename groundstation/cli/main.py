@@ -1,0 +1,66 @@
+"""The ``groundstation`` command: one subcommand per module, each with ``register`` and ``run``.
+
+Exit codes (all subcommands): 0 success; 1 the run ended in a failure it reports (collision,
+failsafe abort, test not passed); 2 bad usage or configuration; 3 pre-flight checks failed; 4 link or
+video could not be established; 130 interrupted (Ctrl-C).
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import logging
+import sys
+from collections.abc import Sequence
+
+from groundstation.cli.exits import ExitCode
+
+#: subcommand name → module providing ``register(parser)`` and ``run(args) -> int``
+COMMANDS: dict[str, str] = {
+    "sim": "groundstation.cli.sim",
+    "fly": "groundstation.cli.fly",
+    "world": "groundstation.cli.world",
+    "replay": "groundstation.cli.replay",
+    "plot": "groundstation.cli.plot",
+    "calibrate-camera": "groundstation.cli.calibrate",
+    "sitl": "groundstation.cli.sitl",
+}
+
+
+def build_parser() -> tuple[argparse.ArgumentParser, dict[str, object]]:
+    parser = argparse.ArgumentParser(prog="groundstation", description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("-v", "--verbose", action="count", default=0, help="more log output")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    modules: dict[str, object] = {}
+    for name, modname in COMMANDS.items():
+        try:
+            mod = importlib.import_module(modname)
+        except ModuleNotFoundError as exc:
+            if exc.name != modname:
+                raise
+            continue
+        p = sub.add_parser(name, help=(mod.__doc__ or "").strip().splitlines()[0] if mod.__doc__ else None)
+        mod.register(p)  # type: ignore[attr-defined]
+        modules[name] = mod
+    return parser, modules
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser, modules = build_parser()
+    args = parser.parse_args(argv)
+    level = logging.WARNING - 10 * min(args.verbose, 2)
+    logging.basicConfig(level=level, format="%(asctime)s %(levelname)s %(name)s: %(message)s")
+    if not args.command:
+        parser.print_help()
+        return ExitCode.USAGE
+    from groundstation.config import ConfigError
+
+    try:
+        return int(modules[args.command].run(args))  # type: ignore[attr-defined]
+    except ConfigError as exc:
+        print(f"configuration error: {exc}", file=sys.stderr)
+        return ExitCode.USAGE
+    except KeyboardInterrupt:
+        print("interrupted", file=sys.stderr)
+        return ExitCode.INTERRUPTED

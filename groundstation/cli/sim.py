@@ -1,0 +1,155 @@
+"""Fly a scenario on the built-in simulator, over real MAVLink and video (or in lockstep)."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import os
+import signal
+import sys
+import threading
+import time
+from pathlib import Path
+
+from groundstation.cli.exits import ExitCode
+from groundstation.cli.session import close_run, fly_sim
+from groundstation.config import load_scenario
+from groundstation.flight.types import ExitReason
+
+OK_EXITS = {ExitReason.COMPLETED.value}
+
+
+def add_common(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+                   help="override a config value (dotted key), repeatable")
+    p.add_argument("--log-dir", type=Path, help="write the flight log into a new folder under DIR")
+    p.add_argument("--report", type=Path, help="write the run report (JSON) here")
+    p.add_argument("--web", default=None, metavar="HOST:PORT",
+                   help="dashboard address (default from config: 127.0.0.1:8080)")
+    p.add_argument("--web-token", default=None, help="operator token for the dashboard's controls")
+
+
+def register(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--scenario", required=True, help="configs/scenarios/NAME.toml or a path")
+    add_common(p)
+    p.add_argument("--headless", action="store_true", help="no dashboard")
+    p.add_argument("--duration", type=float, help="stop after this many seconds (default: the plan's)")
+    p.add_argument("--lockstep", action="store_true",
+                   help="one process on the simulated clock (still MAVLink encode/decode)")
+    p.add_argument("--seed", type=int, help="simulator seed (sim.seed)")
+
+
+def raise_priority(increment: int = -10) -> None:
+    """Run the flight (and the simulated vehicle, a stand-in for separate hardware) ahead of
+    whatever else shares the CPU, e.g. a browser rendering the dashboard without a GPU. Needs the
+    privilege to lower niceness; without it the run goes on at normal priority."""
+    try:
+        os.nice(increment)
+    except (PermissionError, OSError) as exc:
+        logging.getLogger(__name__).info("could not raise the process priority: %s", exc)
+
+
+def run_dir(base: Path | None, name: str) -> Path | None:
+    if base is None:
+        return None
+    stamp = time.strftime("%Y%m%d-%H%M%S")
+    folder = base / f"{stamp}-{name}"
+    k = 1
+    while folder.exists():
+        folder = base / f"{stamp}-{name}-{k}"
+        k += 1
+    return folder
+
+
+def parse_web(text: str | None, cfg_host: str, cfg_port: int) -> tuple[str, int]:
+    if not text:
+        return cfg_host, cfg_port
+    host, _, port = text.rpartition(":")
+    if not host or not port.isdigit():
+        raise SystemExit(f"--web: expected HOST:PORT, got {text!r}")
+    return host, int(port)
+
+
+def summary_text(rep: dict) -> str:
+    def f(v: object, fmt: str = ".3f") -> str:
+        return "-" if v is None else format(v, fmt) if isinstance(v, float) else str(v)
+
+    lines = [
+        f"scenario {rep['scenario']}: exit {rep['exit_reason']}, collided {rep['collided']}",
+        f"  d* expected {f(rep['d_star_m'])} m (nominal {f(rep.get('d_star_nominal_m'))} m, window tilt "
+        f"{f(rep['window_tilt_deg'], '.1f')}°), final mean d {f(rep['d_final_mean_m'])} m, "
+        f"rel. error {f(rep['d_final_rel_error'], '+.3f')}",
+        f"  min clearance {f(rep.get('min_clearance_following_m'))} m while following "
+        f"({f(rep['min_clearance_m'])} m airborne, take-off and landing included), "
+        f"RMS error {f(rep['d_rms_error_m'])} m, "
+        f"settled after {f(rep['settle_time_s'], '.1f')} s",
+        f"  frames {rep['frames_processed']} processed, {rep['frames_dropped']} dropped; loop p50 "
+        f"{f(rep['loop_ms_p50'], '.2f')} ms, p99 {f(rep['loop_ms_p99'], '.2f')} ms",
+        f"  hover throttle estimated {f(rep.get('hover_throttle_final'))}"
+        + (f" (true {f(rep.get('hover_throttle_true'))})" if rep.get("hover_throttle_true") else ""),
+    ]
+    for fs in rep["failsafes"]:
+        lines.append(f"  failsafe at {fs['t_s']:.2f} s: {fs['kind']} -> {fs['action']} ({fs['reason']})")
+    return "\n".join(lines)
+
+
+def finish_report(rep: dict, log_dir: Path | None, report_path: Path | None) -> int:
+    """Print the summary, write the report JSON; the exit code of the run."""
+    if log_dir is not None:
+        rep["log_dir"] = str(log_dir)
+    print(summary_text(rep), flush=True)
+    if report_path:
+        report_path.parent.mkdir(parents=True, exist_ok=True)
+        report_path.write_text(json.dumps(rep, indent=2))
+    if rep["exit_reason"] == ExitReason.INTERRUPTED.value:
+        return ExitCode.INTERRUPTED
+    return ExitCode.OK if rep["exit_reason"] in OK_EXITS and not rep["collided"] else ExitCode.FAILED
+
+
+def run(args: argparse.Namespace) -> int:
+    overrides = list(args.overrides)
+    if args.seed is not None:
+        overrides.append(f"sim.seed={args.seed}")
+    cfg = load_scenario(args.scenario, overrides)
+    if not args.lockstep:
+        raise_priority()  # inherited by the simulator's process
+    log_dir = run_dir(args.log_dir, cfg.name)
+    headless = args.headless or args.lockstep
+    dash = {}
+    stop = threading.Event()
+
+    def on_ready(app: object) -> None:
+        if not args.lockstep:  # let the live checks (rates, clock sync, video) come in
+            deadline = time.monotonic() + 5.0
+            while time.monotonic() < deadline and not app.preflight.ok:  # type: ignore[attr-defined]
+                time.sleep(0.1)
+        print(app.preflight.text(), flush=True)  # type: ignore[attr-defined]
+        if not headless:
+            from web import start_dashboard
+
+            host, port = parse_web(args.web, cfg.web.host, cfg.web.port)
+            d = start_dashboard(app, cfg.web, host, port, args.web_token)
+            dash["d"] = d
+            print(f"dashboard: {d.url}", flush=True)
+
+    old = signal.getsignal(signal.SIGINT)
+    if not args.lockstep:
+        signal.signal(signal.SIGINT, lambda *_: stop.set())
+    run_ = sim = None
+    try:
+        rep, run_, sim = fly_sim(cfg, lockstep=args.lockstep, log_dir=log_dir, duration_s=args.duration,
+                                 scenario=cfg.name, on_ready=on_ready, stop=stop)
+        code = finish_report(rep, log_dir, args.report)
+        if "d" in dash and not stop.is_set():
+            print("flight finished; dashboard still up at", dash["d"].url, "- Ctrl-C to quit", flush=True)
+            while not stop.is_set():
+                stop.wait(0.5)
+        return code
+    finally:
+        signal.signal(signal.SIGINT, old)
+        if "d" in dash:
+            dash["d"].stop()
+        close_run(run_, sim)
+        if log_dir is not None:
+            print(f"log: {log_dir}", file=sys.stderr)

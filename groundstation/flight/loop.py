@@ -1,0 +1,384 @@
+"""The flight loop: the one owner of time, rates and threads.
+
+One iteration (:meth:`FlightApp.tick`), in the order a frame goes through it:
+
+1. drain the link's samples into the pipeline (and its raw messages into the flight log);
+2. the newest frame → front-end → estimator, at its capture time (:class:`FlowResult`);
+3. one estimate, predicted to the command time ``t`` (:class:`TerrainEstimate`);
+4. the supervisor decides the state and the command mode from the observations;
+5. the controller turns the estimate into one :class:`AttitudeCommand` → the driver;
+6. a :class:`TickRecord` to the flight log, a snapshot for the dashboard and the CLI.
+
+Operator requests from the dashboard, the CLI and the plan come in through :meth:`FlightApp.request`;
+readers take :meth:`FlightApp.snapshot`. Real time: one loop thread plus one worker for blocking link
+commands (arming, mode changes), so the target stream never stalls; the flight log writes on its own
+thread and the dashboard reads snapshots on its own. Lockstep: the caller's loop calls :meth:`tick`
+on the simulated clock and link commands run on a cooperative worker.
+"""
+
+from __future__ import annotations
+
+import logging
+import queue
+import threading
+import time
+from dataclasses import dataclass, field
+
+from groundstation.config import Config
+from groundstation.core.estimator import TerrainEstimate
+from groundstation.core.types import AttitudeCommand, StatusText
+from groundstation.flight.clock import CooperativeClock
+from groundstation.flight.fsm import COMMANDING, Fsm
+from groundstation.flight.pipeline import Pipeline
+from groundstation.flight.preflight import PreflightReport, live_checks, run_parameter_checks
+from groundstation.flight.records import FlightLog, FlowResult, TickRecord
+from groundstation.flight.requests import Request, RequestKind, RequestResult
+from groundstation.flight.snapshot import AppSnapshot, build_snapshot
+from groundstation.flight.supervisor import Supervisor
+from groundstation.flight.timing import FrameLatency, LatencyLog, StageClock
+from groundstation.flight.types import Action, ActionKind, CommandMode, Observations
+from groundstation.ports import (
+    Clock,
+    CommandRejected,
+    CommandResult,
+    LinkError,
+    LinkSample,
+    SendTiming,
+    TruthSource,
+    VehicleLink,
+    VideoFrame,
+    VideoLost,
+    VideoSource,
+)
+
+log = logging.getLogger(__name__)
+
+
+@dataclass
+class LoopStats:
+    loop_ms: list[float] = field(default_factory=list)
+    frames_processed: int = 0
+    frames_skipped: int = 0
+    commands_sent: int = 0
+
+
+@dataclass(frozen=True, slots=True, eq=False)
+class FrameState:
+    """The newest frame's outcome and the estimate of the last iteration (what readers see)."""
+
+    frame: VideoFrame | None = None
+    flow: FlowResult | None = None
+    estimate: TerrainEstimate | None = None
+    command: AttitudeCommand | None = None
+
+
+class FlightApp:
+    def __init__(self, cfg: Config, link: VehicleLink, video: VideoSource, clock: Clock, *,
+                 log_to: FlightLog | None = None, lockstep: bool = False,
+                 truth: TruthSource | None = None) -> None:
+        self.cfg = cfg
+        self.link = link
+        self.video = video
+        self.clock = clock
+        self.flight_log = log_to
+        self.lockstep = lockstep
+        self.truth = truth
+        t0 = clock.now()
+        self.t_start_s = t0
+        """ground time the application started (reports give times relative to it)"""
+        self.fsm = Fsm(t0)
+        self.supervisor = Supervisor(cfg, self.fsm, self._emit)
+        self.pipeline = Pipeline(cfg)
+        self.stats = LoopStats()
+        self.preflight = PreflightReport()
+        self.current = FrameState()
+        self.last_frame_recv_s = -1e18
+        self.last_valid_flow_recv_s = -1e18
+        self._latencies = LatencyLog()
+        self._lock = threading.RLock()
+        self._actions: queue.Queue[Action | None] = queue.Queue()
+        self._results: queue.Queue[tuple[Action, CommandResult]] = queue.Queue()
+        self._stop = threading.Event()
+        self._threads: list[threading.Thread] = []
+        self._last_seq = -1
+        self._last_cmd_t = -1e9
+        self._last_mode = CommandMode.NONE
+        self._snapshot: AppSnapshot | None = None
+        self._last_health_t = -1e9
+        self._n_transitions_logged = 0
+        self._n_failsafes_logged = 0
+        self._statustexts: list[StatusText] = []
+        self.connected = False
+
+    # --- lifecycle --------------------------------------------------------------------------------
+
+    def connect(self, timeout_s: float = 15.0) -> None:
+        """Connect the link, request the streams, read and set the parameters, start the video."""
+        ident = self.link.connect(timeout_s)
+        self.connected = True
+        log.info("connected to %s", ident)
+        self.link.request_rates(self.cfg.link.rates_hz())
+        self.video.start()
+        self.preflight = run_parameter_checks(self.link, ident, self.cfg)
+        ht = self.preflight.hover_throttle
+        self.link.set_hover_throttle(ht, self.pipeline.hover_thrust_n)
+        self.pipeline.commander.set_hover_throttle(ht)
+        if self.flight_log is not None:
+            self.flight_log.messages(self.link.take_messages())
+            self.flight_log.event("start", self.clock.now(), hover_throttle=ht, identity=ident,
+                                  preflight=[(c.name, c.ok, c.detail) for c in self.preflight.checks])
+
+    def start(self) -> None:
+        """Real time: start the loop and the command worker."""
+        if self.lockstep:
+            raise RuntimeError("lockstep runs call tick() from the simulation loop")
+        for target, name in ((self._loop, "flight-loop"), (self._worker, "link-commands")):
+            th = threading.Thread(target=target, name=name, daemon=True)
+            th.start()
+            self._threads.append(th)
+
+    def stop(self) -> None:
+        self._stop.set()
+        self._actions.put(None)
+        for th in self._threads:
+            th.join(timeout=5.0)
+        self._threads.clear()
+        for closer in (self.video.stop, self.link.close):
+            try:
+                closer()
+            except Exception:  # stopping must always finish
+                log.exception("error while stopping")
+        if self.flight_log is not None:
+            self.flight_log.messages(self.link.take_messages())
+            self._log_new_events()
+            self.flight_log.close()
+
+    # --- operator requests ------------------------------------------------------------------------
+
+    def request(self, req: Request) -> RequestResult:
+        with self._lock:
+            obs = self._observe(self.clock.now(), self.current.estimate)
+            res = self.supervisor.request(req, obs)
+            if self.flight_log is not None:
+                self.flight_log.event("request", obs.t_s, request=req.kind.value, values=req.values,
+                                      override=req.override, source=req.source,
+                                      accepted=res.accepted, reason=res.reason)
+            log.info("request %s from %s: %s (%s)", req.kind.value, req.source,
+                     "accepted" if res.accepted else "refused", res.reason)
+            if res.accepted and req.kind is RequestKind.ENGAGE:
+                self.pipeline.capture_yaw()
+            return res
+
+    def snapshot(self) -> AppSnapshot | None:
+        return self._snapshot
+
+    def latencies(self) -> tuple[FrameLatency, ...]:
+        """Frame arrival → command written, per stage, for the recent frames that were commanded."""
+        return self._latencies.records()
+
+    @property
+    def statustexts(self) -> list[StatusText]:
+        return list(self._statustexts)
+
+    # --- the loop -----------------------------------------------------------------------------
+
+    def _loop(self) -> None:
+        period = 1.0 / self.cfg.flight.command_rate_min_hz
+        video_lost = False
+        while not self._stop.is_set():
+            frame: VideoFrame | None
+            try:
+                frame = self.video.wait(self._last_seq, period)
+                video_lost = False
+            except VideoLost as exc:  # the loop goes on: the video failsafe acts on the stale video
+                if not video_lost:
+                    log.error("video lost: %s", exc)
+                video_lost = True
+                frame = None
+                self._stop.wait(period)
+            try:
+                self.tick(frame)
+            except Exception:
+                log.exception("flight loop iteration failed")  # never die mid-flight
+                time.sleep(0.01)
+
+    def tick(self, frame: VideoFrame | None = None) -> None:
+        """One iteration; ``frame`` is the newest video frame or None."""
+        stage = StageClock()
+        t = self.clock.now()
+        with self._lock:
+            self._drain_results(t)
+            self._take_samples()
+            new = frame if frame is not None and frame.seq > self._last_seq else None
+            flow = self._process_frame(new) if new is not None else None
+            t_frontend = stage.lap()
+            est = self.pipeline.estimate(t)
+            t_estimator = stage.lap()
+            obs = self._observe(t, est)
+            mode = self.supervisor.step(obs)
+            truth = self.truth.current() if self.truth is not None else None
+            due = t - self._last_cmd_t >= 1.0 / self.cfg.flight.command_rate_min_hz - 1e-6
+            commanded = self.fsm.state in COMMANDING and mode is not CommandMode.NONE and (
+                new is not None or due or mode is not self._last_mode)
+            cmd = None
+            sp = self.supervisor.setpoints
+            if commanded:
+                cmd = self.pipeline.command(t, mode, sp, est, truth)
+            elif mode is not self._last_mode:
+                self.pipeline.command(t, CommandMode.NONE, sp, est, truth)  # leave the old mode
+            t_control = stage.lap()
+            sent = self._send(t, cmd)
+            self._last_mode = mode
+            self.current = FrameState(new or self.current.frame, flow or self.current.flow, est,
+                                      cmd or self.current.command)
+            if new is not None and sent is not None:
+                wait = max(t - new.t_recv_s - new.decode_s, 0.0)
+                self._latencies.add(FrameLatency(
+                    t_arrival_s=new.t_recv_s, decode_s=new.decode_s, wait_s=wait, frontend_s=t_frontend,
+                    estimator_s=t_estimator, control_s=t_control, encode_s=sent.encode_s,
+                    write_s=sent.write_s,
+                    total_s=new.decode_s + wait + t_frontend + t_estimator + t_control + sent.encode_s
+                    + sent.write_s))
+            if self.flight_log is not None:
+                self._record(TickRecord(
+                    t_s=t, frame=new, flow=flow, estimate=est, mode=mode, commanded=commanded,
+                    state=self.fsm.state.value, setpoints=sp, engaged_at_s=self.supervisor.engaged_at_s,
+                    yaw_hold_rad=self.pipeline.commander.yaw_hold_rad,
+                    hover_throttle=self.pipeline.hover_throttle, command=cmd,
+                    truth=truth if new is not None else None))
+            self._snapshot = build_snapshot(self, t, obs, mode, truth)
+        self.stats.loop_ms.append(stage.total_ms())
+        if len(self.stats.loop_ms) > 200000:
+            del self.stats.loop_ms[:100000]
+
+    def _take_samples(self) -> None:
+        try:
+            samples: list[LinkSample] = self.link.poll()
+        except LinkError as exc:
+            log.warning("poll: %s", exc)
+            samples = []
+        for s in samples:
+            self.pipeline.on_sample(s)
+            if isinstance(s, StatusText):
+                self._statustexts.append(s)
+                del self._statustexts[:-50]
+        if self.flight_log is not None:
+            self.flight_log.messages(self.link.take_messages())
+            self.flight_log.samples(samples)
+
+    def _process_frame(self, frame: VideoFrame) -> FlowResult:
+        if self._last_seq >= 0 and frame.seq > self._last_seq + 1:
+            self.stats.frames_skipped += frame.seq - self._last_seq - 1
+        self._last_seq = frame.seq
+        flow = self.pipeline.on_frame(frame)
+        self.stats.frames_processed += 1
+        self.last_frame_recv_s = frame.t_recv_s
+        if flow.usable:
+            self.last_valid_flow_recv_s = frame.t_recv_s
+        if self.flight_log is not None:
+            self.flight_log.frame(frame, flow.t_capture_s)
+        return flow
+
+    def _send(self, t: float, cmd: AttitudeCommand | None) -> SendTiming | None:
+        if cmd is None:
+            return None
+        try:
+            # the newton-to-throttle map follows the in-flight hover estimate
+            self.link.set_hover_throttle(self.pipeline.hover_throttle, self.pipeline.hover_thrust_n)
+            sent = self.link.send_attitude_target(cmd)
+        except LinkError as exc:
+            log.warning("target not sent: %s", exc)
+            return None
+        self.stats.commands_sent += 1
+        self._last_cmd_t = t
+        return sent
+
+    def _observe(self, t: float, est: TerrainEstimate | None) -> Observations:
+        p = self.pipeline
+        tel = p.telemetry
+        health = self.link.health()
+        self.preflight = live_checks(self.preflight, health, self.video.health(), tel.last_velocity_recv_s,
+                                     self.cfg, t)
+        return Observations(
+            t_s=t, status=self.link.status, heartbeat_age_s=health.heartbeat_age_s,
+            telemetry_age_s=t - tel.last_attitude_recv_s, frame_age_s=t - self.last_frame_recv_s,
+            valid_flow_age_s=t - self.last_valid_flow_recv_s, height_m=tel.height_above_start_m,
+            clearance_m=None if est is None else est.d_m,
+            lyapunov=p.lyapunov(est, self.supervisor.setpoints),
+            preflight_ok=self.preflight.ok, distance_m=tel.distance_since_engage_m)
+
+    # --- link actions -------------------------------------------------------------------------
+
+    def _emit(self, action: Action) -> None:
+        if self.flight_log is not None:
+            self.flight_log.event("action", self.clock.now(), action=action.kind.value,
+                                  mode=action.mode.value if action.mode else None,
+                                  value=action.value, reason=action.reason)
+        if self.lockstep:
+            if isinstance(self.clock, CooperativeClock):  # runs between iterations, on sim time
+                self.clock.submit(lambda: self._results.put((action, self._execute(action))))
+            else:
+                self._results.put((action, self._execute(action)))
+        else:
+            self._actions.put(action)
+
+    def _worker(self) -> None:
+        while not self._stop.is_set():
+            action = self._actions.get()
+            if action is None:
+                return
+            self._results.put((action, self._execute(action)))
+
+    def _execute(self, a: Action) -> CommandResult:
+        cmds = self.link.commands
+        try:
+            if a.kind is ActionKind.SET_MODE and a.mode is not None:
+                return cmds.set_mode(a.mode)
+            if a.kind is ActionKind.ARM:
+                return cmds.arm()
+            if a.kind is ActionKind.DISARM:
+                return cmds.disarm(force=a.force)
+            if a.kind is ActionKind.TAKEOFF:
+                return cmds.takeoff(a.value)
+        except CommandRejected as exc:
+            return CommandResult(False, exc.result, exc.reasons or (str(exc),))
+        except LinkError as exc:
+            return CommandResult(False, None, (str(exc),))
+        except Exception as exc:  # a driver bug must not kill the worker
+            log.exception("link action %s failed", a.kind.value)
+            return CommandResult(False, None, (f"{type(exc).__name__}: {exc}",))
+        return CommandResult(False, None, ("unsupported action",))
+
+    def _drain_results(self, t: float) -> None:
+        while True:
+            try:
+                action, res = self._results.get_nowait()
+            except queue.Empty:
+                return
+            self.supervisor.on_result(t, action, res.accepted, res.reasons)
+            if self.flight_log is not None:
+                self.flight_log.event("action_result", t, action=action.kind.value,
+                                      accepted=res.accepted, result=res.result, reasons=list(res.reasons))
+
+    # --- the flight log -------------------------------------------------------------------------
+
+    def _record(self, rec: TickRecord) -> None:
+        fl = self.flight_log
+        assert fl is not None
+        fl.tick(rec)
+        if rec.t_s - self._last_health_t >= 1.0:
+            self._last_health_t = rec.t_s
+            fl.event("health", rec.t_s, link=self.link.health(), video=self.video.health(),
+                     loop_ms_last=self.stats.loop_ms[-1] if self.stats.loop_ms else None)
+        self._log_new_events()
+
+    def _log_new_events(self) -> None:
+        fl = self.flight_log
+        if fl is None:
+            return
+        for tr in self.fsm.transitions[self._n_transitions_logged:]:
+            fl.event("transition", tr.t_s, old=tr.old.value, new=tr.new.value, reason=tr.reason)
+        self._n_transitions_logged = len(self.fsm.transitions)
+        for fs in self.supervisor.failsafes[self._n_failsafes_logged:]:
+            fl.event("failsafe", fs.t_s, kind=fs.kind.value, action=fs.action, reason=fs.reason)
+        self._n_failsafes_logged = len(self.supervisor.failsafes)

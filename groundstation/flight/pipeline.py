@@ -1,0 +1,113 @@
+"""The deterministic processing chain of one flight: samples and frames in, one command out.
+
+Used by the live flight loop and by replay, so that a recorded run is reproduced exactly: for the
+same sequence of ``on_sample`` / ``on_frame`` / ``estimate`` / ``command`` calls it computes the same
+values. Three parts, each owning its state, in the order a frame goes through them:
+
+- :class:`~groundstation.flight.telemetry.Telemetry`: samples → latest vehicle state, filtered
+  velocity, accelerometer bias, height and distance;
+- :class:`~groundstation.flight.vision.VisionChain`: frames → capture time → flow front-end →
+  terrain estimator (applied at capture time); :meth:`Pipeline.estimate` predicts it to the command
+  time, once per loop iteration;
+- :class:`~groundstation.flight.command.Commander`: that estimate → law (11) (or the level hold,
+  climb, ramp) → limits → one :class:`~groundstation.core.types.AttitudeCommand`.
+"""
+
+from __future__ import annotations
+
+from groundstation.config import Config
+from groundstation.core.estimator import TerrainEstimate
+from groundstation.core.frames import quat_to_rot, yaw_of
+from groundstation.core.theory import lyapunov
+from groundstation.core.types import (
+    AttitudeCommand,
+    AttitudeSample,
+    BatterySample,
+    ImuSample,
+    PositionSample,
+    VehicleStatus,
+    VelocitySample,
+)
+from groundstation.flight.command import Commander, CommandInputs
+from groundstation.flight.records import FlowResult, Setpoints
+from groundstation.flight.telemetry import Telemetry
+from groundstation.flight.types import CommandMode
+from groundstation.flight.vision import VisionChain
+from groundstation.ports import LinkSample, TruthSample, VideoFrame
+
+
+class Pipeline:
+    def __init__(self, cfg: Config) -> None:
+        self.cfg = cfg
+        self.telemetry = Telemetry(cfg)
+        self.vision = VisionChain(cfg)
+        self.commander = Commander(cfg)
+
+    # --- inputs ---------------------------------------------------------------------------------
+
+    def on_sample(self, s: LinkSample) -> None:
+        tel = self.telemetry
+        if isinstance(s, AttitudeSample):
+            self.vision.add_attitude(s)
+            tel.on_attitude(s)
+            if self.commander.yaw_hold_rad is None:
+                self.capture_yaw()
+        elif isinstance(s, ImuSample):
+            s = tel.on_imu(s)  # the estimator and the hover estimate get it without its bias
+            self.vision.add_imu(s)
+            self.commander.on_imu(s, tel.tilt_rad)
+        elif isinstance(s, VelocitySample):
+            self.vision.add_velocity(s)
+            tel.on_velocity(s)
+        elif isinstance(s, PositionSample):
+            tel.on_position(s)
+        elif isinstance(s, BatterySample):
+            tel.on_battery(s)
+        elif isinstance(s, VehicleStatus):
+            tel.on_status(s)
+
+    def on_frame(self, frame: VideoFrame) -> FlowResult:
+        return self.vision.add_frame(frame, self.telemetry.velocity_ned)
+
+    def capture_yaw(self) -> None:
+        """Hold the current heading (at engage, and at the first attitude)."""
+        if self.telemetry.attitude_q is not None:
+            self.commander.yaw_hold_rad = yaw_of(quat_to_rot(self.telemetry.attitude_q))
+
+    # --- outputs --------------------------------------------------------------------------------
+
+    def estimate(self, t_s: float) -> TerrainEstimate | None:
+        return self.vision.estimate(t_s)
+
+    def command(
+        self,
+        t_s: float,
+        mode: CommandMode,
+        setpoints: Setpoints,
+        estimate: TerrainEstimate | None,
+        truth: TruthSample | None = None,
+    ) -> AttitudeCommand | None:
+        """The target for ``t_s`` in ``mode``; None when there is nothing to command."""
+        if mode is not self.commander.active_mode and self.commander.enter(mode):
+            self.telemetry.distance_since_engage_m = 0.0
+        self.telemetry.engaged = mode is CommandMode.FOLLOW
+        return self.commander.command(
+            CommandInputs(t_s, mode, estimate, self.telemetry.v_filt, setpoints, truth)
+        )
+
+    def lyapunov(self, estimate: TerrainEstimate | None, sp: Setpoints) -> float | None:
+        """L of eq. (15) for a valid estimate."""
+        if estimate is None or not estimate.valid:
+            return None
+        return lyapunov(
+            float(estimate.d_m), float(estimate.d_dot_mps), self.cfg.vehicle.mass_kg, sp.kp, sp.v_star_mps,
+            sp.d_star_m,
+        )
+
+    @property
+    def hover_throttle(self) -> float:
+        return self.commander.hover_throttle
+
+    @property
+    def hover_thrust_n(self) -> float:
+        return self.commander.hover_thrust_n

@@ -1,0 +1,112 @@
+"""Scripted flights for repeatable tests (``--plan auto`` or a TOML plan): arm, take off, settle,
+engage, follow for a time or distance, land, disarm; any failsafe ends the plan (issue 6 §4)."""
+
+from __future__ import annotations
+
+import enum
+from dataclasses import dataclass
+
+from groundstation.config.flight import FlightConfig
+from groundstation.flight.fsm import FlightState
+from groundstation.flight.requests import Request, RequestKind
+from groundstation.flight.types import ExitReason
+
+
+class PlanStep(enum.Enum):
+    WAIT_READY = "wait_ready"
+    ARMING = "arming"
+    TAKING_OFF = "taking_off"
+    SETTLING = "settling"
+    FOLLOWING = "following"
+    LANDING = "landing"
+    DONE = "done"
+
+
+@dataclass
+class Plan:
+    """Decides the next operator request from the flight state (call :meth:`step` every loop)."""
+
+    flight: FlightConfig
+    ready_timeout_s: float = 60.0
+    step_name: PlanStep = PlanStep.WAIT_READY
+    exit_reason: ExitReason | None = None
+    detail: str = ""
+    _t0: float | None = None
+    _t_step: float = 0.0
+    _failsafe_seen: int = 0
+
+    def _to(self, t: float, step: PlanStep) -> None:
+        self.step_name = step
+        self._t_step = t
+
+    def finish(self, reason: ExitReason, detail: str) -> None:
+        if self.exit_reason is None:
+            self.exit_reason = reason
+            self.detail = detail
+
+    def step(self, t: float, state: FlightState, n_failsafes: int, distance_m: float,
+             last_failsafe: str = "", disarmed: bool = False) -> Request | None:
+        """``disarmed``: the vehicle has disarmed since the plan armed it (DISARMED may last a
+        single loop before the state machine is READY again)."""
+        if self._t0 is None:
+            self._t0 = t
+            self._t_step = t
+            self._failsafe_seen = n_failsafes
+        if self.step_name is PlanStep.DONE:
+            return None
+        if n_failsafes > self._failsafe_seen and self.exit_reason is None:
+            kind = ExitReason.PILOT_OVERRIDE if "pilot" in last_failsafe else (
+                ExitReason.LINK_LOST if "link" in last_failsafe else ExitReason.FAILSAFE)
+            self.finish(kind, last_failsafe)
+            self._failsafe_seen = n_failsafes
+        if (state is FlightState.DISARMED or disarmed) and self.step_name not in (
+                PlanStep.WAIT_READY, PlanStep.ARMING):
+            self.finish(ExitReason.COMPLETED if self.step_name is PlanStep.LANDING else ExitReason.FAILSAFE,
+                        "disarmed")
+            self._to(t, PlanStep.DONE)
+            return None
+        if state is FlightState.ABORTED:
+            self.finish(ExitReason.FAILSAFE, "flight aborted")
+            return None
+        if self.exit_reason is not None and self.step_name not in (PlanStep.LANDING,):
+            # a failsafe ended the plan: let its action (hold, then land) play out
+            if state in (FlightState.LANDING, FlightState.HOLD, FlightState.CLIMB):
+                return None
+            if state in (FlightState.HOVER, FlightState.FOLLOWING):
+                self._to(t, PlanStep.LANDING)
+                return Request(RequestKind.LAND, source="plan")
+            return None
+        s = self.step_name
+        if s is PlanStep.WAIT_READY:
+            if state is FlightState.READY:
+                self._to(t, PlanStep.ARMING)
+                return Request(RequestKind.ARM, source="plan")
+            if t - self._t_step > self.ready_timeout_s:
+                self.finish(ExitReason.PREFLIGHT_FAILED, "pre-flight checks did not pass")
+                self._to(t, PlanStep.DONE)
+            return None
+        if s is PlanStep.ARMING:
+            if state is FlightState.ARMED:
+                self._to(t, PlanStep.TAKING_OFF)
+                return Request(RequestKind.TAKEOFF, {"height_m": self.flight.takeoff_height_m}, source="plan")
+            if t - self._t_step > self.flight.arm_timeout_s + 5.0:
+                self.finish(ExitReason.ARM_FAILED, "vehicle did not arm")
+                self._to(t, PlanStep.DONE)
+            return None
+        if s is PlanStep.TAKING_OFF:
+            if state is FlightState.HOVER:
+                self._to(t, PlanStep.SETTLING)
+            return None
+        if s is PlanStep.SETTLING:
+            if t - self._t_step >= self.flight.settle_s:
+                self._to(t, PlanStep.FOLLOWING)
+                return Request(RequestKind.ENGAGE, source="plan")
+            return None
+        if s is PlanStep.FOLLOWING:
+            done_t = t - self._t_step >= self.flight.follow_time_s
+            done_d = self.flight.follow_distance_m > 0 and distance_m >= self.flight.follow_distance_m
+            if done_t or done_d:
+                self._to(t, PlanStep.LANDING)
+                return Request(RequestKind.LAND, source="plan")
+            return None
+        return None

@@ -1,0 +1,130 @@
+"""Pre-flight checks: printed before anything moves (issue 6 §3-4) and shown on the dashboard.
+
+Two parts: the parameter checks run once after connecting (they talk to the vehicle, so they may
+block), and the live checks re-evaluated every loop from the link and video health.
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass, replace
+
+from groundstation.config import Config
+from groundstation.ports import (
+    AutopilotKind,
+    LinkError,
+    LinkHealth,
+    VehicleIdentity,
+    VehicleLink,
+    VideoHealth,
+)
+
+log = logging.getLogger(__name__)
+
+@dataclass(frozen=True)
+class Check:
+    name: str
+    ok: bool | None
+    """None: not decided yet"""
+    detail: str
+    critical: bool = True
+
+
+@dataclass(frozen=True)
+class PreflightReport:
+    checks: tuple[Check, ...] = ()
+    hover_throttle: float = 0.4
+    """starting hover throttle (vehicle parameter unless configured)"""
+
+    @property
+    def ok(self) -> bool:
+        return bool(self.checks) and all(c.ok for c in self.checks if c.critical)
+
+    def failing(self) -> list[Check]:
+        return [c for c in self.checks if c.critical and not c.ok]
+
+    def text(self) -> str:
+        rows = []
+        for c in self.checks:
+            mark = "PASS" if c.ok else ("...." if c.ok is None else ("FAIL" if c.critical else "WARN"))
+            rows.append(f"  [{mark}] {c.name:<22} {c.detail}")
+        verdict = "READY" if self.ok else "NOT READY"
+        return "pre-flight checks:\n" + "\n".join(rows) + f"\n  => {verdict}"
+
+    def with_checks(self, new: list[Check]) -> PreflightReport:
+        names = {c.name for c in new}
+        return replace(self, checks=tuple([c for c in self.checks if c.name not in names] + new))
+
+
+def _param(link: VehicleLink, name: str) -> float | None:
+    try:
+        return float(link.params.get(name))
+    except (LinkError, TimeoutError, KeyError, ValueError) as exc:
+        log.warning("parameter %s: %s", name, exc)
+        return None
+
+
+def run_parameter_checks(link: VehicleLink, ident: VehicleIdentity, cfg: Config) -> PreflightReport:
+    """Read and set the parameters the attitude-target path depends on (the driver's
+    ``prepare_attitude_control``: GUID_OPTIONS bit 3, angle boost, hover throttle, target timeout,
+    GCS failsafe), plus the tilt limit."""
+    checks: list[Check] = []
+    try:
+        setup = link.params.prepare_attitude_control()
+    except LinkError as exc:
+        return PreflightReport(checks=(Check("vehicle parameters", False, f"could not be set up: {exc}"),),
+                               hover_throttle=cfg.vehicle.hover_throttle or 0.4)
+    px4 = ident.autopilot is AutopilotKind.PX4
+    hover_name = "MPC_THR_HOVER" if px4 else "MOT_THST_HOVER"
+    timeout_name = "COM_OF_LOSS_T" if px4 else "GUID_TIMEOUT"
+    if not px4:
+        checks.append(Check("thrust as thrust", setup.thrust_is_thrust,
+                            f"GUID_OPTIONS = {setup.options_raw} (bit 3 must be set)"))
+        boost = ("off" if not setup.angle_boost else
+                 "on, compensated by the driver" if setup.angle_boost_compensated else "on, NOT compensated")
+        checks.append(Check("angle boost", not setup.angle_boost or setup.angle_boost_compensated,
+                            f"ATC_ANGLE_BOOST {boost}"))
+    hover = setup.hover_throttle_param
+    checks.append(Check("hover thrust", 0.05 < hover < 0.9,
+                        f"{hover_name} = {hover:.3f} (starting value; estimated in flight)"))
+    checks.append(Check("target timeout", setup.target_timeout_ok,
+                        f"{timeout_name} = {setup.target_timeout_s:g} s"))
+    checks.append(Check("GCS failsafe", True, f"{'NAV_DLL_ACT' if px4 else 'FS_GCS_ENABLE'} = "
+                        f"{setup.gcs_failsafe} ({'off' if setup.gcs_failsafe == 0 else 'on'})",
+                        critical=False))
+    if not px4:
+        am = _param(link, "ANGLE_MAX")
+        need = cfg.control.tilt_max_deg * 100.0
+        checks.append(Check("angle limit", am is not None and am >= need,
+                            f"ANGLE_MAX = {am} cdeg (control.tilt_max_deg needs >= {need:.0f})"))
+    for w in setup.warnings:
+        checks.append(Check("vehicle warning", False, w, critical=False))
+    return PreflightReport(checks=tuple(checks), hover_throttle=float(cfg.vehicle.hover_throttle or hover))
+
+
+def live_checks(report: PreflightReport, health: LinkHealth, video: VideoHealth,
+                last_velocity_recv_s: float, cfg: Config, t_s: float) -> PreflightReport:
+    """Update the live checks (link, rates, clock sync, velocity source, video)."""
+    need = 0.8
+    rates = dict(health.rates_hz)
+    att = rates.get("ATTITUDE", 0.0)
+    imu = max((rates.get(n, 0.0) for n in ("HIGHRES_IMU", "SCALED_IMU", "RAW_IMU")), default=0.0)
+    imu_req = cfg.link.imu_rate_hz
+    att_req = cfg.link.attitude_rate_hz if hasattr(cfg.link, "attitude_rate_hz") else imu_req
+    fps_req = 25.0
+    vel_age = t_s - last_velocity_recv_s
+    checks = [
+        Check("link", health.connected and health.heartbeat_age_s < cfg.failsafe.link_lost_s,
+              f"heartbeat {health.heartbeat_age_s:.1f} s ago"),
+        Check("attitude rate", att >= need * att_req, f"{att:.1f} Hz (requested {att_req:g})"),
+        Check("IMU rate", imu >= need * imu_req, f"{imu:.1f} Hz (requested {imu_req:g})"),
+        Check("clock sync", health.clock_offset_s is not None,
+              "offset unknown" if health.clock_offset_s is None else
+              f"offset {health.clock_offset_s:.3f} s, RTT "
+              f"{(health.rtt_s or 0) * 1e3:.1f} ms"),
+        Check("velocity source", vel_age < 1.0,
+              f"last velocity {vel_age:.1f} s ago" if vel_age < 1e6 else "no velocity received"),
+        Check("video", video.connected and video.fps >= need * fps_req,
+              f"{video.fps:.1f} fps, {video.dropped} dropped, last frame {video.last_frame_age_s:.2f} s ago"),
+    ]
+    return report.with_checks(checks)

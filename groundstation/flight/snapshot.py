@@ -1,0 +1,124 @@
+"""Immutable snapshot of the flight application for the dashboard and the CLI (read-only view)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from groundstation.core.frames import quat_to_rot, tilt_of
+from groundstation.core.types import AttitudeCommand, BatterySample, FlightMode
+from groundstation.flight.fsm import FlightState
+from groundstation.flight.preflight import PreflightReport
+from groundstation.flight.types import CommandMode, FailsafeEvent, Observations
+from groundstation.flight.validation import region_for
+from groundstation.ports import LinkHealth, TerrainFacet, TruthSample, VideoHealth
+
+if TYPE_CHECKING:
+    from groundstation.flight.loop import FlightApp
+
+
+@dataclass(frozen=True, eq=False)
+class EstimateView:
+    d_m: float
+    d_dot_mps: float
+    w_x: float
+    """forward flow w_xt, 1/s"""
+    w_z: float
+    """divergent flow w_zt, 1/s"""
+    slope_deg: float
+    slope_sigma_deg: float
+    normal_ned: np.ndarray
+    lyapunov: float | None
+    clearance_margin_m: float
+    """d − d_min"""
+    valid: bool
+
+
+@dataclass(frozen=True, eq=False)
+class AppSnapshot:
+    t_s: float
+    state: FlightState
+    state_reason: str
+    command_mode: CommandMode
+    vehicle_mode: FlightMode | None
+    armed: bool
+    link: LinkHealth
+    video: VideoHealth
+    video_latency_s: float
+    video_latency_confidence: float | None
+    estimate: EstimateView | None
+    command: AttitudeCommand | None
+    thrust_n: float | None
+    tilt_deg: float | None
+    failsafes: tuple[FailsafeEvent, ...]
+    prearm_reasons: tuple[str, ...]
+    statustexts: tuple[str, ...]
+    preflight: PreflightReport
+    kp: float
+    kd: float
+    omega_star: float
+    v_star_mps: float
+    d_star_m: float
+    region_lower: float
+    region_upper: float
+    region_ok: bool
+    hover_throttle: float
+    attitude_q: np.ndarray | None
+    position_ned: np.ndarray | None
+    velocity_ned: np.ndarray | None
+    battery: BatterySample | None
+    frame: np.ndarray | None
+    """latest image"""
+    flow_uv0: np.ndarray | None
+    flow_uv1: np.ndarray | None
+    flow_inliers: np.ndarray | None
+    frames_processed: int
+    truth: TruthSample | None
+    """simulator truth (None on a real vehicle)"""
+    terrain: tuple[TerrainFacet, ...]
+    """the true terrain (simulation only; empty on a real vehicle)"""
+    observations: Observations
+
+
+def build_snapshot(app: FlightApp, t: float, obs: Observations, mode: CommandMode,
+                   truth: TruthSample | None) -> AppSnapshot:
+    """From the loop's typed records: cheap (references to immutable values), built every iteration."""
+    p = app.pipeline
+    tel = p.telemetry
+    sup = app.supervisor
+    sp = sup.setpoints
+    st = app.link.status
+    cur = app.current
+    cmd = cur.command
+    region = region_for(app.cfg.control, app.cfg.window)
+    est = cur.estimate
+    view = None
+    if est is not None:
+        view = EstimateView(
+            d_m=float(est.d_m), d_dot_mps=float(est.d_dot_mps), w_x=float(est.w_t[0]),
+            w_z=float(est.w_t[2]), slope_deg=float(np.degrees(est.slope_rad)),
+            slope_sigma_deg=float(np.degrees(np.sqrt(max(float(est.slope_cov[0][0]), 0.0)))),
+            normal_ned=np.asarray(est.normal_ned), lyapunov=obs.lyapunov,
+            clearance_margin_m=float(est.d_m - app.cfg.failsafe.d_min_m), valid=bool(est.valid))
+    fl = None if cur.flow is None else cur.flow.measurement
+    trs = app.fsm.transitions
+    return AppSnapshot(
+        t_s=t, state=app.fsm.state, state_reason=trs[-1].reason if trs else "",
+        command_mode=mode, vehicle_mode=None if st is None else st.mode,
+        armed=bool(st is not None and st.armed), link=app.link.health(), video=app.video.health(),
+        video_latency_s=p.vision.latency_s, video_latency_confidence=p.vision.latency_confidence,
+        estimate=view, command=cmd, thrust_n=None if cmd is None else cmd.thrust_n,
+        tilt_deg=None if cmd is None else float(np.degrees(tilt_of(quat_to_rot(cmd.q_ned_frd)))),
+        failsafes=tuple(sup.failsafes[-20:]), prearm_reasons=tuple(sup.prearm_reasons),
+        statustexts=tuple(s.text for s in app.statustexts[-10:]), preflight=app.preflight,
+        kp=sp.kp, kd=sp.kd, omega_star=sp.omega_star, v_star_mps=sp.v_star_mps,
+        d_star_m=sp.d_star_m, region_lower=region.lower,
+        region_upper=region.upper, region_ok=region.contains(sp.kd / sp.kp),
+        hover_throttle=p.hover_throttle, attitude_q=tel.attitude_q, position_ned=tel.position_ned,
+        velocity_ned=tel.velocity_ned, battery=tel.battery,
+        frame=None if cur.frame is None else cur.frame.image,
+        flow_uv0=None if fl is None else fl.uv0_px, flow_uv1=None if fl is None else fl.uv1_px,
+        flow_inliers=None if fl is None else fl.inlier_px, frames_processed=app.stats.frames_processed,
+        truth=truth, terrain=app.truth.terrain() if app.truth is not None else (), observations=obs)

@@ -1,0 +1,372 @@
+"""The flight state machine: operator requests, failsafes and the vehicle's own mode (issue 6 §3).
+
+Deterministic and free of I/O: each loop iteration the flight application hands it an
+:class:`Observations` value; it returns what to command (:class:`CommandMode`) and the link actions
+to run (mode changes, arming, take-off). Action results come back through :meth:`on_result`.
+
+Safety rules, in order of precedence:
+1. The RC pilot's mode change always wins: a mode we did not ask for stops commanding at once.
+2. Link lost or telemetry stale: stop commanding / hand over to the fallback mode.
+3. Video or flow lost: hold level at hover thrust up to ``failsafe.hold_s``, then the fallback mode.
+4. Clearance below d_min or the Lyapunov function rising: climb (or abort), then resume.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+from groundstation.config import Config
+from groundstation.config.flight import ClearanceAction, FallbackMode, TakeoffMethod
+from groundstation.core.safety import (
+    FailsafeKind,
+    LyapunovMonitor,
+    SafetyInputs,
+    SafetyLimits,
+    detect_failsafes,
+)
+from groundstation.core.types import FlightMode, VehicleStatus
+from groundstation.flight.fsm import AIRBORNE, FlightState, Fsm
+from groundstation.flight.operator import (
+    Disengage,
+    Engage,
+    LandNow,
+    NewSetpoints,
+    RunAction,
+    StartArming,
+    TakeOff,
+    decide,
+)
+from groundstation.flight.records import Setpoints
+from groundstation.flight.requests import Request, RequestResult
+from groundstation.flight.types import (
+    Action,
+    ActionKind,
+    CommandMode,
+    FailsafeEvent,
+    Observations,
+    Pending,
+)
+
+
+@dataclass
+class Supervisor:
+    cfg: Config
+    fsm: Fsm
+    emit: Callable[[Action], None]
+    """runs a link action (possibly on a worker thread); results come back via on_result"""
+    setpoints: Setpoints = Setpoints(0.0, 0.0, 1.0, 0.0)
+    failsafes: list[FailsafeEvent] = field(default_factory=list)
+    prearm_reasons: tuple[str, ...] = ()
+    expected_mode: FlightMode | None = None
+    pending: list[Pending] = field(default_factory=list)
+    engaged_at_s: float | None = None
+    lyap: LyapunovMonitor | None = None
+    _hold_since: float | None = None
+    _climb_since: float | None = None
+    _arm_deadline: float | None = None
+    _arm_next_try: float = 0.0
+    _land_after_link: bool = False
+    _pilot: bool = False
+    _mode_confirmed: bool = False
+    _mode_requested_s: float = 0.0
+    _takeoff_height: float = 0.0
+    _preflight_bad_since: float | None = None
+
+    def __post_init__(self) -> None:
+        c = self.cfg.control
+        self.setpoints = Setpoints(c.kp, c.kd, c.omega_star, c.v_star_mps)
+
+    # --- operator requests ------------------------------------------------------------------------
+
+    def request(self, req: Request, obs: Observations) -> RequestResult:
+        """Decide (:func:`~groundstation.flight.operator.decide`), then carry out the effect."""
+        d = decide(req, self.fsm.state, obs, self.setpoints, self.cfg)
+        t = obs.t_s
+        e = d.effect
+        if isinstance(e, LandNow):
+            self._fallback(t, FallbackMode.LAND, e.reason, FlightState.LANDING)
+        elif isinstance(e, RunAction):
+            self._do(t, e.action)
+        elif isinstance(e, StartArming):
+            self._arm_deadline = t + self.cfg.flight.arm_timeout_s
+            self._arm_next_try = t
+            self._set_mode(t, e.mode, "arming")
+        elif isinstance(e, TakeOff):
+            self._takeoff_height = e.height_m
+            if e.guided:
+                self._do(t, Action(ActionKind.TAKEOFF, value=e.height_m, reason="operator take-off"))
+            self.fsm.go(t, FlightState.TAKEOFF,
+                        f"take-off to {e.height_m:.2f} m ({self.cfg.flight.takeoff_method.value})")
+        elif isinstance(e, Engage):
+            self._engage(t, e.reason)
+        elif isinstance(e, Disengage):
+            self.engaged_at_s = None
+            self.fsm.go(t, FlightState.HOVER, "operator disengage: holding level")
+        elif isinstance(e, NewSetpoints):
+            self.setpoints = e.setpoints
+            self._reset_lyapunov(t)
+        return d.result
+
+    # --- the periodic step ------------------------------------------------------------------------
+
+    def step(self, obs: Observations) -> CommandMode:
+        t = obs.t_s
+        s = self.fsm.state
+        st = obs.status
+        fs = self.cfg.failsafe
+        link_up = obs.heartbeat_age_s <= fs.link_lost_s and st is not None
+
+        if s is FlightState.DISCONNECTED:
+            if link_up:
+                self.fsm.go(t, FlightState.CONNECTED, "autopilot heartbeat received")
+            return CommandMode.NONE
+        if not link_up:
+            if s in AIRBORNE or (s is FlightState.ABORTED and not self._land_after_link and not self._pilot):
+                # whatever we last sent may not have arrived: the vehicle's own GUID_TIMEOUT hold
+                # is in charge until the link returns, then LAND
+                self._failsafe(
+                    t,
+                    FailsafeKind.LINK_LOST,
+                    "stop commanding; LAND when the link returns",
+                    f"no heartbeat for {obs.heartbeat_age_s:.1f} s",
+                )
+                self._land_after_link = True
+                self.fsm.go(t, FlightState.ABORTED, "link lost")
+            elif s in (FlightState.CONNECTED, FlightState.READY):
+                self.fsm.go(t, FlightState.DISCONNECTED, "link lost")
+            return CommandMode.NONE
+        assert st is not None
+        if self._land_after_link:
+            self._land_after_link = False
+            self._fallback(t, FallbackMode.LAND, "link back after a loss", FlightState.LANDING)
+            return CommandMode.NONE
+
+        # the pilot's switch always wins
+        if self._pilot_override(st, t) and s in AIRBORNE | {FlightState.ARMED}:
+            self._pilot = True
+            self._failsafe(
+                t,
+                FailsafeKind.PILOT_OVERRIDE,
+                "stop commanding",
+                f"vehicle switched to {st.mode.value}, expected "
+                f"{self.expected_mode.value if self.expected_mode else '-'}",
+            )
+            self.expected_mode = None
+            self.engaged_at_s = None
+            self.fsm.go(t, FlightState.ABORTED, f"pilot took over ({st.mode.value})")
+            return CommandMode.NONE
+
+        if not st.armed and s in AIRBORNE | {FlightState.ARMED, FlightState.ABORTED}:
+            self.engaged_at_s = None
+            self.fsm.go(
+                t,
+                FlightState.DISARMED,
+                "vehicle disarmed" + (" after landing" if s is FlightState.LANDING else ""),
+            )
+            return CommandMode.NONE
+
+        if s is FlightState.CONNECTED:
+            if obs.preflight_ok:
+                self.fsm.go(t, FlightState.READY, "pre-flight checks passed")
+            return CommandMode.NONE
+        if s is FlightState.READY:
+            self._preflight_bad_since = None if obs.preflight_ok else (self._preflight_bad_since or t)
+            if not obs.preflight_ok and t - (self._preflight_bad_since or t) >= 3.0:
+                # sustained, not a momentary dip in a measured rate
+                self.fsm.go(t, FlightState.CONNECTED, "pre-flight checks no longer pass")
+            elif st.armed:
+                self._arm_deadline = None
+                self.fsm.go(t, FlightState.ARMED, "vehicle armed")
+            elif self._arm_deadline is not None:
+                if t > self._arm_deadline:
+                    self._arm_deadline = None
+                    reasons = "; ".join(self.prearm_reasons[-3:]) or "no reason given"
+                    self._failsafe(t, FailsafeKind.VEHICLE_DISARMED, "gave up arming", reasons)
+                elif t >= self._arm_next_try and not self._has_pending(ActionKind.ARM):
+                    self._arm_next_try = t + self.cfg.flight.arm_retry_s
+                    self._do(t, Action(ActionKind.ARM, reason="arm"))
+            return CommandMode.NONE
+        if s is FlightState.DISARMED:
+            if obs.preflight_ok and not self._pilot:
+                self.fsm.go(t, FlightState.READY, "disarmed; pre-flight checks pass")
+            return CommandMode.NONE
+        if s is FlightState.ARMED:
+            return CommandMode.NONE
+        if s is FlightState.ABORTED or s is FlightState.LANDING:
+            return CommandMode.NONE
+
+        # airborne and commanding: failsafes
+        if s is FlightState.TAKEOFF:
+            return self._takeoff(obs)
+        found = dict(detect_failsafes(self._safety_inputs(obs), self._limits()))
+        if FailsafeKind.TELEMETRY_STALE in found:
+            self._failsafe(
+                t, FailsafeKind.TELEMETRY_STALE, self._fallback_name(), found[FailsafeKind.TELEMETRY_STALE]
+            )
+            self._fallback(t, fs.fallback_mode, "telemetry stale")
+            return CommandMode.NONE
+        video = found.get(FailsafeKind.VIDEO_STALE) or found.get(FailsafeKind.FLOW_QUALITY)
+        if s is FlightState.FOLLOWING:
+            if video:
+                kind = (
+                    FailsafeKind.VIDEO_STALE
+                    if FailsafeKind.VIDEO_STALE in found
+                    else FailsafeKind.FLOW_QUALITY
+                )
+                self._failsafe(t, kind, f"hold level {fs.hold_s:g} s, then {self._fallback_name()}", video)
+                self.fsm.go(t, FlightState.HOLD, video)
+                return CommandMode.HOLD_LEVEL
+            danger = found.get(FailsafeKind.CLEARANCE_LOW) or found.get(FailsafeKind.LYAPUNOV_RISING)
+            if danger:
+                kind = (
+                    FailsafeKind.CLEARANCE_LOW
+                    if FailsafeKind.CLEARANCE_LOW in found
+                    else FailsafeKind.LYAPUNOV_RISING
+                )
+                if fs.clearance_action is ClearanceAction.CLIMB:
+                    self._failsafe(t, kind, f"climb at {fs.climb_rate_mps:g} m/s", danger)
+                    self._climb_since = t
+                    self.fsm.go(t, FlightState.CLIMB, danger)
+                    return CommandMode.CLIMB
+                self._failsafe(t, kind, self._fallback_name(), danger)
+                self._fallback(t, fs.fallback_mode, danger)
+                return CommandMode.NONE
+            self._track_lyapunov(obs)
+            return CommandMode.FOLLOW
+        if s is FlightState.HOLD:
+            if not video:
+                self.fsm.go(
+                    t,
+                    FlightState.FOLLOWING if self.engaged_at_s is not None else FlightState.HOVER,
+                    "flow back",
+                )
+                return CommandMode.FOLLOW if self.engaged_at_s is not None else CommandMode.HOLD_LEVEL
+            if self.fsm.time_in_state(t) >= fs.hold_s:
+                self._fallback(t, fs.fallback_mode, f"video/flow not back after {fs.hold_s:g} s")
+                return CommandMode.NONE
+            return CommandMode.HOLD_LEVEL
+        if s is FlightState.CLIMB:
+            if video:
+                self.fsm.go(t, FlightState.HOLD, video)
+                return CommandMode.HOLD_LEVEL
+            clear = obs.clearance_m is not None and obs.clearance_m >= 1.5 * fs.d_min_m
+            if clear and self.fsm.time_in_state(t) >= 1.0:
+                self._reset_lyapunov(t)
+                self.fsm.go(t, FlightState.FOLLOWING, "clearance recovered")
+                return CommandMode.FOLLOW
+            if self.fsm.time_in_state(t) > 6.0:
+                self._fallback(t, fs.fallback_mode, "climb did not recover the clearance")
+                return CommandMode.NONE
+            return CommandMode.CLIMB
+        if s is FlightState.HOVER:
+            # after a GUIDED take-off the vehicle holds itself; otherwise our level hold
+            return CommandMode.NONE if self.expected_mode is FlightMode.GUIDED else CommandMode.HOLD_LEVEL
+        return CommandMode.NONE
+
+    # --- results of link actions ------------------------------------------------------------------
+
+    def on_result(self, t_s: float, action: Action, accepted: bool, reasons: tuple[str, ...]) -> None:
+        self.pending = [p for p in self.pending if p.action is not action]
+        if action.kind is ActionKind.ARM and not accepted:
+            self.prearm_reasons = tuple(reasons) or ("arming refused",)
+        if action.kind is ActionKind.ARM and accepted:
+            self.prearm_reasons = ()
+        if action.kind is ActionKind.SET_MODE and not accepted and action.mode is self.expected_mode:
+            self.expected_mode = None
+            self.fsm.go(
+                t_s, FlightState.ABORTED, f"vehicle refused mode {action.mode.value if action.mode else ''}"
+            )
+        if action.kind is ActionKind.TAKEOFF and not accepted:
+            self._fallback(t_s, FallbackMode.LAND, "take-off refused: " + "; ".join(reasons))
+
+    # --- helpers ----------------------------------------------------------------------------------
+
+    def _takeoff(self, obs: Observations) -> CommandMode:
+        t = obs.t_s
+        h = self._takeoff_height or self.cfg.flight.takeoff_height_m
+        if obs.height_m is not None and obs.height_m >= 0.95 * h:
+            self.fsm.go(t, FlightState.HOVER, f"reached {obs.height_m:.2f} m")
+            return CommandMode.NONE if self.expected_mode is FlightMode.GUIDED else CommandMode.HOLD_LEVEL
+        if self.fsm.time_in_state(t) > self.cfg.flight.takeoff_timeout_s:
+            self._fallback(t, FallbackMode.LAND, "take-off timed out")
+            return CommandMode.NONE
+        return (
+            CommandMode.RAMP
+            if self.cfg.flight.takeoff_method is TakeoffMethod.THRUST_RAMP
+            else CommandMode.NONE
+        )
+
+    def _engage(self, t: float, reason: str) -> None:
+        self.engaged_at_s = t
+        self._reset_lyapunov(t)
+        self._set_mode(t, FlightMode.GUIDED_NOGPS, "terrain following")
+        self.fsm.go(t, FlightState.FOLLOWING, reason)
+
+    def _reset_lyapunov(self, t: float) -> None:
+        scale = max(self.setpoints.kp * abs(self.setpoints.v_star_mps), 1e-9)
+        self.lyap = LyapunovMonitor(t, self.cfg.failsafe.lyapunov_grace_s, scale)
+
+    def _track_lyapunov(self, obs: Observations) -> None:
+        if self.lyap is not None and obs.lyapunov is not None:
+            self.lyap, _ = self.lyap.update(obs.t_s, obs.lyapunov)
+
+    def _safety_inputs(self, obs: Observations) -> SafetyInputs:
+        excess = None
+        if self.fsm.state is FlightState.FOLLOWING and self.lyap is not None and obs.lyapunov is not None:
+            _, excess = self.lyap.update(obs.t_s, obs.lyapunov)
+        return SafetyInputs(
+            obs.t_s,
+            obs.frame_age_s,
+            obs.valid_flow_age_s,
+            obs.telemetry_age_s,
+            obs.heartbeat_age_s,
+            obs.clearance_m if self.fsm.state is FlightState.FOLLOWING else None,
+            excess,
+        )
+
+    def _limits(self) -> SafetyLimits:
+        f = self.cfg.failsafe
+        return SafetyLimits(
+            f.video_stale_s, f.telemetry_stale_s, f.link_lost_s, f.d_min_m, f.lyapunov_rise_tol
+        )
+
+    def _pilot_override(self, st: VehicleStatus, t: float) -> bool:
+        """A mode we did not ask for, once our own last mode change has shown in the heartbeat."""
+        if self.expected_mode is None:
+            return False
+        if st.mode is self.expected_mode:
+            self._mode_confirmed = True
+            return False
+        if not self._mode_confirmed:
+            # our change is still on its way (ACK, then the next heartbeat): not the pilot yet
+            if t - self._mode_requested_s > 3.0 and not self._has_pending(ActionKind.SET_MODE):
+                return True
+            return False
+        return True
+
+    def _has_pending(self, kind: ActionKind) -> bool:
+        return any(p.action.kind is kind for p in self.pending)
+
+    def _do(self, t: float, action: Action) -> None:
+        self.pending.append(Pending(action, t))
+        self.emit(action)
+
+    def _set_mode(self, t: float, mode: FlightMode, reason: str) -> None:
+        self.expected_mode = mode
+        self._mode_confirmed = False
+        self._mode_requested_s = t
+        self._do(t, Action(ActionKind.SET_MODE, mode=mode, reason=reason))
+
+    def _fallback_name(self) -> str:
+        return self.cfg.failsafe.fallback_mode.value.upper()
+
+    def _fallback(self, t: float, mode: FallbackMode, reason: str, state: FlightState | None = None) -> None:
+        self.engaged_at_s = None
+        fm = FlightMode.LAND if mode is FallbackMode.LAND else FlightMode.ALT_HOLD
+        self._set_mode(t, fm, reason)
+        target = state or (FlightState.LANDING if fm is FlightMode.LAND else FlightState.ABORTED)
+        self.fsm.go(t, target, f"{reason}: vehicle to {fm.value}")
+
+    def _failsafe(self, t: float, kind: FailsafeKind, action: str, reason: str) -> None:
+        self.failsafes.append(FailsafeEvent(t, kind, action, reason))

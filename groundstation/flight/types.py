@@ -1,0 +1,84 @@
+"""The supervisor's vocabulary: what it observes, what it commands, what it asks the link to do."""
+
+from __future__ import annotations
+
+import enum
+from dataclasses import dataclass
+
+from groundstation.core.safety import FailsafeKind
+from groundstation.core.types import FlightMode, VehicleStatus
+
+
+class CommandMode(enum.Enum):
+    NONE = "none"
+    HOLD_LEVEL = "hold_level"
+    """level, hover thrust, horizontal and vertical velocity to zero"""
+    CLIMB = "climb"
+    """level-ish climb at the failsafe climb rate, keeping the forward speed"""
+    RAMP = "ramp"
+    """thrust-ramp take-off: climb at the take-off climb rate"""
+    FOLLOW = "follow"
+    """law (11)"""
+
+
+class ActionKind(enum.Enum):
+    SET_MODE = "set_mode"
+    ARM = "arm"
+    DISARM = "disarm"
+    TAKEOFF = "takeoff"
+
+
+@dataclass(frozen=True)
+class Action:
+    kind: ActionKind
+    mode: FlightMode | None = None
+    value: float = 0.0
+    force: bool = False
+    reason: str = ""
+
+
+@dataclass(frozen=True)
+class Observations:
+    t_s: float
+    status: VehicleStatus | None
+    heartbeat_age_s: float
+    telemetry_age_s: float
+    frame_age_s: float
+    valid_flow_age_s: float
+    height_m: float | None
+    """height above the arming point (positive up), None when unknown"""
+    clearance_m: float | None
+    lyapunov: float | None
+    """L of eq. (15) from the estimate (None when not estimated)"""
+    preflight_ok: bool
+    distance_m: float = 0.0
+    """distance flown since engaging"""
+
+
+@dataclass(frozen=True)
+class FailsafeEvent:
+    t_s: float
+    kind: FailsafeKind
+    action: str
+    reason: str
+
+
+@dataclass
+class Pending:
+    action: Action
+    t_s: float
+
+
+class ExitReason(enum.Enum):
+    """How a run ended (the report's ``exit_reason``)."""
+
+    COMPLETED = "completed"
+    FAILSAFE = "failsafe"
+    PILOT_OVERRIDE = "pilot_override"
+    LINK_LOST = "link_lost"
+    COLLISION = "collision"
+    PREFLIGHT_FAILED = "preflight_failed"
+    ARM_FAILED = "arm_failed"
+    TIMEOUT = "timeout"
+    INTERRUPTED = "interrupted"
+    ERROR = "error"

@@ -1,0 +1,105 @@
+"""The vision chain of the flight: attitude history, latency, flow front-end and terrain estimator.
+
+Wires the pure core parts with the configuration: frames are stamped at capture time (arrival −
+video latency, the configured value or the online estimate when confident), the front-end measures
+the flow between consecutive frames, and usable measurements go into the estimator at their capture
+time (it re-propagates to now).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import NDArray
+
+from groundstation.config import Config
+from groundstation.config.vision import latency_params
+from groundstation.core.estimator import TerrainEstimate, TerrainEstimator
+from groundstation.core.frameclock import FrameClock
+from groundstation.core.frontend import FlowFrontEnd
+from groundstation.core.latency import LatencyEstimate, LatencyEstimator, choose_latency
+from groundstation.core.types import AttitudeSample, ImuSample, VelocitySample
+from groundstation.flight.records import FlowResult
+from groundstation.ports import VideoFrame
+
+LATENCY_REFRESH_S = 2.0
+
+
+class VisionChain:
+    def __init__(self, cfg: Config) -> None:
+        self.cfg = cfg
+        e = cfg.estimator
+        self.estimator = TerrainEstimator(e.params(), history_s=e.history_s, max_flow_age_s=e.max_flow_age_s)
+        self.history = self.estimator.history
+        self._fe_params = cfg.frontend.params(cfg.window)
+        self.frontend: FlowFrontEnd | None = None
+        self.latency = LatencyEstimator(latency_params(cfg.video))
+        self._lat_est: LatencyEstimate | None = None
+        self._lat_t = -1e18
+        self.latency_s = cfg.video.latency_s
+        self.frame_clock = FrameClock(1.0 / cfg.video.frame_rate_hz)
+        self.rejected = 0
+        """flow measurements the estimator refused (innovation gate)"""
+        a = np.radians(cfg.control.course_deg)
+        self.course_ned = np.array([np.cos(a), np.sin(a), 0.0])
+
+    # --- inputs -------------------------------------------------------------------------------
+
+    def add_attitude(self, s: AttitudeSample) -> None:
+        self.estimator.add_attitude(s)
+
+    def add_imu(self, s: ImuSample) -> None:
+        self.estimator.add_imu(s)
+        self.latency.add_gyro(s.t_meas_s, s.gyro_frd)
+
+    def add_velocity(self, s: VelocitySample) -> None:
+        self.estimator.add_velocity(s)
+
+    def _camera_for(self, image: np.ndarray) -> FlowFrontEnd:
+        h, w = image.shape[:2]
+        if self.frontend is None or (self.frontend.camera.width_px, self.frontend.camera.height_px) != (w, h):
+            self.frontend = FlowFrontEnd(self._fe_params, self.cfg.camera.model_at(w, h))
+        return self.frontend
+
+    def add_frame(self, frame: VideoFrame, v_ned: NDArray[np.float64] | None) -> FlowResult:
+        """Measure the flow up to ``frame``; usable measurements go into the estimator."""
+        t = frame.t_recv_s
+        if t - self._lat_t >= LATENCY_REFRESH_S:
+            self._lat_t = t
+            self._lat_est = self.latency.estimate()
+            self.latency_s = choose_latency(
+                self.cfg.video.latency_s, self._lat_est, self.cfg.video.latency_online
+            )
+        lat = self.latency_s
+        t_arr = self.frame_clock.smooth(frame.seq, t) if self.cfg.video.smooth_timestamps else t
+        t_cap = t_arr - lat
+        fe = self._camera_for(frame.image)
+        meas = fe.process(frame.image, t_cap, self.history, v_ned=v_ned, course_ned=self.course_ned,
+                          seq=frame.seq)
+        ok = False
+        if meas is not None:
+            self.latency.add_image_rate(meas.t0_s + lat, meas.t1_s + lat, meas.omega_img_frd)
+            fs = self.cfg.failsafe
+            ok = meas.inliers >= fs.min_inliers and meas.coverage >= fs.min_coverage
+            if ok:
+                info = self.estimator.add_flow(meas)
+                if info is not None and not info.accepted:
+                    self.rejected += 1
+                    ok = False
+        return FlowResult(seq=frame.seq, t_recv_s=t, t_capture_s=t_cap, latency_s=lat,
+                          status=fe.status.value, measurement=meas, usable=ok)
+
+    # --- outputs ------------------------------------------------------------------------------
+
+    def estimate(self, t_s: float) -> TerrainEstimate | None:
+        """The terrain state predicted to ``t_s`` (the loop asks once per iteration)."""
+        return self.estimator.estimate(t_s, heading_ned=self.course_ned)
+
+    @property
+    def latency_confidence(self) -> float | None:
+        return None if self._lat_est is None else float(self._lat_est.confidence)
+
+    @property
+    def latency_estimate(self) -> LatencyEstimate | None:
+        return self._lat_est
+
+

@@ -1,0 +1,195 @@
+"""Deterministic replay of a recorded flight through the same pipeline (issue 6 §7).
+
+The log's ``signals.jsonl`` holds every sample in the order the loop consumed it and one ``tick``
+record per loop iteration (which frame it processed, the command mode, set-points and gains, the held
+yaw); ``video.mkv`` holds the frames losslessly. Replaying them through a fresh
+:class:`~groundstation.flight.pipeline.Pipeline` reproduces the recorded estimates and commands exactly
+with the same configuration; with a changed one (``--set``) it shows the effect, open loop (the
+recorded vehicle motion does not react to the new commands).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+
+from groundstation.config import Config, load_config
+from groundstation.core.estimator import TerrainEstimate
+from groundstation.core.types import AttitudeCommand
+from groundstation.flight.pipeline import Pipeline
+from groundstation.flight.records import Setpoints
+from groundstation.flight.types import CommandMode
+from groundstation.logs.recorder import read_frames, read_signals
+from groundstation.logs.serialize import record_to_sample
+from groundstation.ports import VideoFrame
+
+
+@dataclass
+class ReplayResult:
+    ticks: int = 0
+    frames: int = 0
+    commands: int = 0
+    estimates: int = 0
+    command_max_abs_diff: float = 0.0
+    """largest |replayed − recorded| over quaternion components and thrust (N)"""
+    estimate_max_abs_diff: float = 0.0
+    """largest |replayed − recorded| of d (m)"""
+    estimates_other_instant: int = 0
+    """recorded estimates predicted to another instant than the tick's (older logs)"""
+    estimates_repeated: int = 0
+    """recorded estimates that repeat the previous one (older logs, ticks without a frame)"""
+    last_estimate_t_s: float | None = None
+    replayed_commands: list[dict[str, Any]] = field(default_factory=list)
+    replayed_estimates: list[dict[str, Any]] = field(default_factory=list)
+
+    @property
+    def exact(self) -> bool:
+        return self.command_max_abs_diff == 0.0 and self.estimate_max_abs_diff == 0.0
+
+    def summary(self) -> dict[str, Any]:
+        return {
+            "ticks": self.ticks,
+            "frames": self.frames,
+            "commands": self.commands,
+            "estimates": self.estimates,
+            "command_max_abs_diff": self.command_max_abs_diff,
+            "estimate_max_abs_diff": self.estimate_max_abs_diff,
+            "estimates_other_instant": self.estimates_other_instant,
+            "estimates_repeated": self.estimates_repeated,
+            "exact": self.exact,
+        }
+
+
+class _Frames:
+    def __init__(self, folder: Path) -> None:
+        self.rows = {seq: (idx, t_recv) for idx, seq, t_recv, _ in read_frames(folder)}
+        self.cap = cv2.VideoCapture(str(folder / "video.mkv"))
+        self.next_index = 0
+        self.gray = True
+
+    def get(self, seq: int) -> VideoFrame | None:
+        row = self.rows.get(seq)
+        if row is None:
+            return None
+        idx, t_recv = row
+        while self.next_index <= idx:
+            ok, img = self.cap.read()
+            self.next_index += 1
+            if not ok:
+                return None
+            if self.next_index - 1 == idx:
+                if img.ndim == 3 and np.array_equal(img[:, :, 0], img[:, :, 1]):
+                    img = np.ascontiguousarray(img[:, :, 0])
+                return VideoFrame(seq=seq, t_recv_s=t_recv, image=img)
+        return None
+
+    def close(self) -> None:
+        self.cap.release()
+
+
+def _diff(a: Any, b: Any) -> float:
+    x = np.asarray(a, dtype=float).ravel()
+    y = np.asarray(b, dtype=float).ravel()
+    if x.shape != y.shape:
+        return math.inf
+    d = np.abs(x - y)
+    return float(np.nanmax(d)) if d.size else 0.0
+
+
+def replay(folder: str | Path, overrides: list[str] | None = None, cfg: Config | None = None) -> ReplayResult:
+    folder = Path(folder)
+    recorded = load_config(folder / "config.toml")
+    cfg = cfg or load_config(folder / "config.toml", overrides or [])
+    # set-points and gains come from the log (the operator may have changed them in flight),
+    # except those the replay's configuration changes
+    keys = ("kp", "kd", "omega_star", "v_star_mps")
+    changed = {k for k in keys if getattr(cfg.control, k) != getattr(recorded.control, k)}
+    records = read_signals(folder)
+    frames = _Frames(folder)
+    pipe = Pipeline(cfg)
+    res = ReplayResult()
+    last_mode = CommandMode.NONE
+    try:
+        for i, rec in enumerate(records):
+            kind = rec["type"]
+            if kind == "start":
+                pipe.commander.set_hover_throttle(rec["hover_throttle"])
+            elif kind == "sample":
+                pipe.on_sample(record_to_sample(rec["sample"]))
+            elif kind == "tick":
+                res.ticks += 1
+                t = rec["t"]
+                if rec.get("frame_seq") is not None:
+                    fr = frames.get(rec["frame_seq"])
+                    if fr is not None:
+                        pipe.on_frame(fr)
+                        res.frames += 1
+                est = pipe.estimate(t)
+                mode = CommandMode(rec["mode"])
+                pipe.commander.yaw_hold_rad = rec.get("yaw_hold")
+                sp = Setpoints(*[getattr(cfg.control, k) if k in changed else rec[k] for k in keys])
+                cmd = None
+                if rec.get("commanded"):
+                    cmd = pipe.command(t, mode, sp, est)
+                elif mode is not last_mode:
+                    pipe.command(t, CommandMode.NONE, sp, est)
+                last_mode = mode
+                if cmd is not None:
+                    res.replayed_commands.append(
+                        {"t": t, "q": cmd.q_ned_frd.tolist(), "thrust_n": cmd.thrust_n}
+                    )
+                if est is not None:
+                    res.replayed_estimates.append({"t": t, "d_m": float(est.d_m)})
+                _compare(records, i, pipe, est, cmd, res)
+    finally:
+        frames.close()
+    return res
+
+
+def _compare(
+    records: list[dict[str, Any]],
+    i: int,
+    pipe: Pipeline,
+    est: TerrainEstimate | None,
+    cmd: AttitudeCommand | None,
+    res: ReplayResult,
+) -> None:
+    """Compare with the estimate/command records the live loop wrote right after tick ``i``.
+
+    Each estimate record names the instant it was predicted to (``t_s``); the loop predicts to the
+    tick time, and logs written before the loop took one estimate per iteration hold some made at
+    the frame's arrival instead: those are compared with the replayed filter predicted to that
+    instant (the prediction is pure), and counted in ``estimates_other_instant``."""
+    t = records[i]["t"]
+    for rec in records[i + 1 : i + 8]:
+        if rec["type"] == "tick" or rec["t"] != t:
+            break
+        if rec["type"] == "command":
+            res.commands += 1
+            if cmd is None:
+                res.command_max_abs_diff = math.inf
+            else:
+                res.command_max_abs_diff = max(
+                    res.command_max_abs_diff,
+                    _diff(rec["q"], cmd.q_ned_frd),
+                    abs(rec["thrust_n"] - cmd.thrust_n),
+                )
+        elif rec["type"] == "estimate" and "d_m" in rec:
+            if rec.get("t_s") is not None and rec["t_s"] == res.last_estimate_t_s:
+                res.estimates_repeated += 1  # older logs repeat the newest on ticks without a frame
+                continue
+            res.last_estimate_t_s = rec.get("t_s")
+            res.estimates += 1
+            e = est
+            if e is not None and rec.get("t_s") is not None and e.t_s != rec["t_s"]:
+                e = pipe.estimate(rec["t_s"])
+                res.estimates_other_instant += 1
+            d = None if e is None else float(e.d_m)
+            res.estimate_max_abs_diff = max(
+                res.estimate_max_abs_diff, math.inf if d is None else abs(d - rec["d_m"])
+            )

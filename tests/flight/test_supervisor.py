@@ -1,0 +1,242 @@
+"""The flight state machine on synthetic observations: requests, failsafes, the pilot's switch."""
+
+import dataclasses
+
+import pytest
+
+from groundstation.config import load_config
+from groundstation.core.safety import FailsafeKind
+from groundstation.core.types import FlightMode, VehicleStatus
+from groundstation.flight.fsm import FlightState, Fsm
+from groundstation.flight.requests import Request, RequestKind
+from groundstation.flight.supervisor import Supervisor
+from groundstation.flight.types import ActionKind, CommandMode, Observations
+
+
+class Vehicle:
+    """Executes the supervisor's actions like an obliging autopilot (mode and armed state)."""
+
+    def __init__(self):
+        self.mode = FlightMode.STABILIZE
+        self.armed = False
+        self.actions = []
+        self.sup = None
+        self.refuse_arm = 0
+
+    def emit(self, action):
+        self.actions.append(action)
+        self._pending = action
+
+    def settle(self, t):
+        while self.actions:
+            a = self.actions.pop(0)
+            ok, reasons = True, ()
+            if a.kind is ActionKind.SET_MODE:
+                self.mode = a.mode
+            elif a.kind is ActionKind.ARM:
+                if self.refuse_arm:
+                    self.refuse_arm -= 1
+                    ok, reasons = False, ("PreArm: EKF attitude is bad",)
+                else:
+                    self.armed = True
+            elif a.kind is ActionKind.DISARM:
+                self.armed = False
+            self.sup.on_result(t, a, ok, reasons)
+
+    def status(self, t):
+        return VehicleStatus(t, self.mode, self.armed, 0, 3)
+
+
+def obs(veh, t, **kw):
+    base = dict(
+        t_s=t,
+        status=veh.status(t),
+        heartbeat_age_s=0.2,
+        telemetry_age_s=0.05,
+        frame_age_s=0.04,
+        valid_flow_age_s=0.04,
+        height_m=0.0,
+        clearance_m=1.0,
+        lyapunov=0.0,
+        preflight_ok=True,
+    )
+    base.update(kw)
+    return Observations(**base)
+
+
+@pytest.fixture
+def rig():
+    cfg = load_config()
+    fsm = Fsm(0.0)
+    veh = Vehicle()
+    sup = Supervisor(cfg, fsm, veh.emit)
+    veh.sup = sup
+    return cfg, fsm, veh, sup
+
+
+def fly_to_following(cfg, fsm, veh, sup):
+    t = 0.0
+    for _ in range(3):
+        sup.step(obs(veh, t))
+        t += 0.1
+    assert fsm.state is FlightState.READY
+    assert sup.request(Request(RequestKind.ARM), obs(veh, t)).accepted
+    for _ in range(5):
+        sup.step(obs(veh, t))
+        veh.settle(t)
+        t += 0.1
+    assert fsm.state is FlightState.ARMED and veh.mode is FlightMode.GUIDED
+    assert sup.request(Request(RequestKind.TAKEOFF), obs(veh, t)).accepted
+    veh.settle(t)
+    sup.step(obs(veh, t, height_m=0.5))
+    assert fsm.state is FlightState.TAKEOFF
+    t += 0.1
+    assert sup.step(obs(veh, t, height_m=1.0)) is CommandMode.NONE
+    assert fsm.state is FlightState.HOVER
+    assert sup.request(Request(RequestKind.ENGAGE), obs(veh, t, height_m=1.0)).accepted
+    veh.settle(t)
+    t += 0.04
+    assert sup.step(obs(veh, t, height_m=1.0)) is CommandMode.FOLLOW
+    return t
+
+
+def test_nominal_sequence_and_landing(rig):
+    cfg, fsm, veh, sup = rig
+    t = fly_to_following(cfg, fsm, veh, sup)
+    assert veh.mode is FlightMode.GUIDED_NOGPS
+    assert sup.request(Request(RequestKind.LAND), obs(veh, t)).accepted
+    veh.settle(t)
+    assert fsm.state is FlightState.LANDING and veh.mode is FlightMode.LAND
+    veh.armed = False
+    sup.step(obs(veh, t + 5))
+    assert fsm.state is FlightState.DISARMED
+    names = [tr.new for tr in fsm.transitions]
+    assert names[:8] == [
+        FlightState.CONNECTED,
+        FlightState.READY,
+        FlightState.ARMED,
+        FlightState.TAKEOFF,
+        FlightState.HOVER,
+        FlightState.FOLLOWING,
+        FlightState.LANDING,
+        FlightState.DISARMED,
+    ]
+    assert all(tr.reason for tr in fsm.transitions)
+
+
+def test_arming_retries_and_reports_prearm_reasons(rig):
+    cfg, fsm, veh, sup = rig
+    veh.refuse_arm = 2
+    t = 0.0
+    for _ in range(3):
+        sup.step(obs(veh, t))
+        t += 0.1
+    sup.request(Request(RequestKind.ARM), obs(veh, t))
+    while fsm.state is not FlightState.ARMED and t < 20:
+        sup.step(obs(veh, t))
+        veh.settle(t)
+        if veh.refuse_arm == 1 and not veh.armed:
+            assert "EKF attitude is bad" in sup.prearm_reasons[0]
+        t += 0.1
+    assert fsm.state is FlightState.ARMED and t > 2 * cfg.flight.arm_retry_s
+
+
+def test_pilot_mode_switch_stops_commanding_at_once(rig):
+    cfg, fsm, veh, sup = rig
+    t = fly_to_following(cfg, fsm, veh, sup)
+    veh.mode = FlightMode.ALT_HOLD  # the RC switch
+    assert sup.step(obs(veh, t + 0.04)) is CommandMode.NONE
+    assert fsm.state is FlightState.ABORTED
+    assert sup.failsafes[-1].kind is FailsafeKind.PILOT_OVERRIDE
+    # and nothing is commanded afterwards, no automatic mode change back
+    for k in range(10):
+        assert sup.step(obs(veh, t + 0.1 * k)) is CommandMode.NONE
+    assert not any(a.kind is ActionKind.SET_MODE for a in veh.actions)
+
+
+def test_video_loss_holds_then_lands(rig):
+    cfg, fsm, veh, sup = rig
+    t = fly_to_following(cfg, fsm, veh, sup)
+    stale = cfg.failsafe.video_stale_s
+    assert (
+        sup.step(obs(veh, t, frame_age_s=stale + 0.01, valid_flow_age_s=stale + 0.01))
+        is CommandMode.HOLD_LEVEL
+    )
+    assert fsm.state is FlightState.HOLD
+    assert sup.failsafes[-1].kind is FailsafeKind.VIDEO_STALE
+    # video back within the hold time: resume following
+    assert sup.step(obs(veh, t + 0.2)) is CommandMode.FOLLOW
+    assert fsm.state is FlightState.FOLLOWING
+    # lost for longer than hold_s: LAND
+    t2 = t + 1.0
+    sup.step(obs(veh, t2, frame_age_s=0.5, valid_flow_age_s=0.5))
+    assert (
+        sup.step(obs(veh, t2 + cfg.failsafe.hold_s + 0.01, frame_age_s=1.1, valid_flow_age_s=1.1))
+        is CommandMode.NONE
+    )
+    veh.settle(t2 + 0.6)
+    assert fsm.state is FlightState.LANDING and veh.mode is FlightMode.LAND
+
+
+def test_low_clearance_climbs_then_resumes(rig):
+    cfg, fsm, veh, sup = rig
+    t = fly_to_following(cfg, fsm, veh, sup)
+    assert sup.step(obs(veh, t, clearance_m=cfg.failsafe.d_min_m * 0.5)) is CommandMode.CLIMB
+    assert fsm.state is FlightState.CLIMB
+    assert sup.step(obs(veh, t + 0.5, clearance_m=cfg.failsafe.d_min_m * 0.8)) is CommandMode.CLIMB
+    assert sup.step(obs(veh, t + 1.5, clearance_m=cfg.failsafe.d_min_m * 2)) is CommandMode.FOLLOW
+
+
+def test_lyapunov_rise_triggers_failsafe_after_grace(rig):
+    cfg, fsm, veh, sup = rig
+    t = fly_to_following(cfg, fsm, veh, sup)
+    scale = sup.setpoints.kp * sup.setpoints.v_star_mps
+    grace = cfg.failsafe.lyapunov_grace_s
+    for k in range(int(grace / 0.1) + 5):
+        assert sup.step(obs(veh, t + 0.1 * k, lyapunov=0.01)) is CommandMode.FOLLOW
+    t += grace + 1
+    mode = sup.step(obs(veh, t, lyapunov=0.01 + scale * (cfg.failsafe.lyapunov_rise_tol + 0.1)))
+    assert mode is CommandMode.CLIMB and sup.failsafes[-1].kind is FailsafeKind.LYAPUNOV_RISING
+
+
+def test_link_loss_aborts_and_lands_when_back(rig):
+    cfg, fsm, veh, sup = rig
+    t = fly_to_following(cfg, fsm, veh, sup)
+    assert sup.step(obs(veh, t, heartbeat_age_s=cfg.failsafe.link_lost_s + 0.1)) is CommandMode.NONE
+    assert fsm.state is FlightState.ABORTED and sup.failsafes[-1].kind is FailsafeKind.LINK_LOST
+    sup.step(obs(veh, t + 3))
+    veh.settle(t + 3)
+    assert fsm.state is FlightState.LANDING and veh.mode is FlightMode.LAND
+
+
+def test_gains_outside_region_refused_with_reason(rig):
+    cfg, fsm, veh, sup = rig
+    o = obs(veh, 0.0)
+    r = sup.request(Request(RequestKind.SET_GAINS, {"kp": 2.0, "kd": 0.001}), o)
+    assert not r.accepted and "lower bound" in r.reason and "(23)" in r.reason
+    r = sup.request(Request(RequestKind.SET_GAINS, {"kp": 1.0, "kd": 5.0}), o)
+    assert not r.accepted and "upper bound" in r.reason
+    r = sup.request(Request(RequestKind.SET_GAINS, {"kp": 2.0, "kd": 0.001}, override=True), o)
+    assert r.accepted and sup.setpoints.kd == 0.001
+    r = sup.request(Request(RequestKind.SET_SETPOINTS, {"omega_star": -1.0}), o)
+    assert not r.accepted and "omega_star" in r.reason
+
+
+def test_engage_refused_outside_region(rig):
+    cfg, fsm, veh, sup = rig
+    t = fly_to_following(cfg, fsm, veh, sup)
+    sup.request(Request(RequestKind.DISENGAGE), obs(veh, t))
+    assert fsm.state is FlightState.HOVER
+    sup.setpoints = dataclasses.replace(sup.setpoints, kd=0.0001)  # e.g. from a config outside the region
+    r = sup.request(Request(RequestKind.ENGAGE), obs(veh, t))
+    assert not r.accepted and "refused" in r.reason
+    assert sup.request(Request(RequestKind.ENGAGE, override=True), obs(veh, t)).accepted
+
+
+def test_arm_refused_before_ready(rig):
+    cfg, fsm, veh, sup = rig
+    sup.step(obs(veh, 0.0, preflight_ok=False))
+    sup.step(obs(veh, 0.1, preflight_ok=False))
+    assert fsm.state is FlightState.CONNECTED
+    r = sup.request(Request(RequestKind.ARM), obs(veh, 0.2, preflight_ok=False))
+    assert not r.accepted and "pre-flight" in r.reason
