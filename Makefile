@@ -31,7 +31,7 @@ chromium:
 
 test: $(STAMP) chromium
 	$(VENV)/bin/ruff check groundstation drivers web tests benchmarks
-	$(VENV)/bin/mypy groundstation/core
+	$(VENV)/bin/mypy groundstation drivers web
 	$(PY) -m pytest $(PYTEST_ARGS)
 
 sim: $(STAMP)
@@ -41,7 +41,7 @@ lint: $(STAMP)
 	$(VENV)/bin/ruff check groundstation drivers web tests benchmarks
 
 typecheck: $(STAMP)
-	$(VENV)/bin/mypy groundstation/core
+	$(VENV)/bin/mypy groundstation drivers web
 
 bench: $(STAMP)
 	@for b in benchmarks/bench_*.py; do echo "== $$b"; $(PY) $$b || exit 1; done

@@ -85,7 +85,8 @@ class TabControls:
 
         with where.access:
             self.me = gui.add_html("", order=10.0)
-            self.token = self.unlock = None
+            self.token: viser.GuiTextHandle | None = None
+            self.unlock: viser.GuiButtonHandle | None = None
             if access.token_required:
                 self.token = gui.add_text(
                     "Operator token", "", hint="unlocks the controls of this tab", order=11.0
@@ -194,7 +195,7 @@ class TabControls:
     def _unlock(self) -> None:
         assert self.token is not None
         ok, msg, h = self.access.unlock(self.cid, str(self.token.value))
-        self.token.value = ""
+        self.token.value = ""  # type: ignore[misc]  # viser types the setter on a private base only
         self._show("unlock", RequestResult(ok, msg))
         self.refresh_access()
         if h is not None:
@@ -259,7 +260,7 @@ class TabControls:
         title: str,
         body: str,
         confirm: str,
-        action: Callable[[], None],
+        action: Callable[[], object],
         extra: Callable[[], None] | None = None,
     ) -> None:
         gui = self.client.gui

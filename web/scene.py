@@ -31,6 +31,14 @@ CONE_RGB = (240, 140, 0)
 N_RIM = 24
 
 
+def _vec3(v: Any) -> tuple[float, float, float]:
+    return float(v[0]), float(v[1]), float(v[2])
+
+
+def _quat(q: Any) -> tuple[float, float, float, float]:
+    return float(q[0]), float(q[1]), float(q[2]), float(q[3])
+
+
 def plane_quad(pl: TerrainFacet, u_lo: float, u_hi: float, half_width_m: float) -> np.ndarray:
     """(4, 3) corners of a facet clipped to [u_lo, u_hi] along its profile axis."""
     corners = []
@@ -250,17 +258,17 @@ class Scene:
         if truth is not None and not self.terrain_drawn:
             self._setup_truth(s.terrain)
         if p is not None:
-            pos = tuple(float(x) for x in p)
+            pos = _vec3(p)
             self.vehicle.position = pos
             self.anchor.position = pos
             self.trail.add(np.asarray(p, dtype=float))
         if s.attitude_q is not None:
-            self.vehicle.wxyz = tuple(float(x) for x in s.attitude_q)
+            self.vehicle.wxyz = _quat(s.attitude_q)
         if truth is not None and self.truth_vehicle is not None:
             tp = np.asarray(truth.p_ned, dtype=float)
-            self.truth_vehicle.position = tuple(float(x) for x in tp)
-            self.truth_vehicle.wxyz = tuple(float(x) for x in truth.q_ned_frd)
-            self.truth_anchor.position = tuple(float(x) for x in tp)
+            self.truth_vehicle.position = _vec3(tp)
+            self.truth_vehicle.wxyz = _quat(truth.q_ned_frd)
+            self.truth_anchor.position = _vec3(tp)
             self.truth_trail.add(tp)
         if slow:
             self._update_geometry(s)

@@ -41,7 +41,7 @@ def build_parser() -> tuple[argparse.ArgumentParser, dict[str, object]]:
                 raise
             continue
         p = sub.add_parser(name, help=(mod.__doc__ or "").strip().splitlines()[0] if mod.__doc__ else None)
-        mod.register(p)  # type: ignore[attr-defined]
+        mod.register(p)
         modules[name] = mod
     return parser, modules
 

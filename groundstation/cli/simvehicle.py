@@ -132,12 +132,16 @@ class SimVehicle:
         return int(self.world.frames_dropped) if self.world is not None else 0
 
 
+def _vec3(v: Any) -> tuple[float, float, float]:
+    return float(v[0]), float(v[1]), float(v[2])
+
+
 def truth_point(t_s: float, tr: Any) -> TruthPoint:
     return TruthPoint(
         t_s,
         float(tr.clearance_m),
-        tuple(map(float, tr.normal_ned)),
-        tuple(map(float, tr.p_ned)),
+        _vec3(tr.normal_ned),
+        _vec3(tr.p_ned),
         bool(tr.collided),
         bool(getattr(tr, "on_ground", False)),
     )

@@ -93,8 +93,8 @@ def decide(req: Request, state: FlightState, obs: Observations, sp: Setpoints, c
         return _refuse(f"nothing to abort in state {s.value}")
     if k is RequestKind.ARM:
         if s is not FlightState.READY:
-            why = "pre-flight checks have not passed" if s is FlightState.CONNECTED else f"state is {s.value}"
-            return _refuse(f"cannot arm: {why}")
+            because = "pre-flight checks have not passed" if s is FlightState.CONNECTED else f"state is {s.value}"
+            return _refuse(f"cannot arm: {because}")
         guided = cfg.flight.takeoff_method is TakeoffMethod.GUIDED
         return _accept(
             "arming (retrying while the vehicle reports pre-arm failures)",

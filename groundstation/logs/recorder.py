@@ -135,7 +135,7 @@ class FlightRecorder:
             if self._video is None:
                 h, w = image.shape[:2]
                 self._video = cv2.VideoWriter(str(self.folder / "video.mkv"),
-                                              cv2.VideoWriter_fourcc(*"FFV1"), 25.0, (w, h),
+                                              cv2.VideoWriter.fourcc(*"FFV1"), 25.0, (w, h),
                                               isColor=image.ndim == 3)
                 if not self._video.isOpened():
                     raise RuntimeError("cannot open the FFV1 video writer")

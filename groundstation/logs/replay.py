@@ -85,7 +85,7 @@ class _Frames:
             if self.next_index - 1 == idx:
                 if img.ndim == 3 and np.array_equal(img[:, :, 0], img[:, :, 1]):
                     img = np.ascontiguousarray(img[:, :, 0])
-                return VideoFrame(seq=seq, t_recv_s=t_recv, image=img)
+                return VideoFrame(seq=seq, t_recv_s=t_recv, image=np.asarray(img, dtype=np.uint8))
         return None
 
     def close(self) -> None:
