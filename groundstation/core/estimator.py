@@ -16,7 +16,6 @@ from __future__ import annotations
 import bisect
 import enum
 import itertools
-from collections.abc import Iterable
 from dataclasses import dataclass
 from typing import cast
 
@@ -82,14 +81,6 @@ def step(state: FilterState, event: Event,
     return update_flow(state, f.t_meas_s, [w.w_ned for w in f.windows],
                        [w.w_cov_ned for w in f.windows], [w.gain_ned for w in f.windows], params,
                        f.M_ned, f.M_cov_ned)
-
-
-def run_in_order(events: Iterable[Event], params: FilterParams, t0_s: float) -> FilterState:
-    """The plain filter: the events applied one after the other in the given order."""
-    s = initial_state(t0_s, params)
-    for e in events:
-        s, _ = step(s, e, params)
-    return s
 
 
 @dataclass(frozen=True, eq=False)

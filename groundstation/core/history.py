@@ -18,7 +18,6 @@ Beyond the newest sample the attitude is extrapolated at the last rate for ``max
 from __future__ import annotations
 
 import bisect
-from collections.abc import Iterable
 from dataclasses import dataclass
 from typing import Literal
 
@@ -110,10 +109,6 @@ class AttitudeHistory:
         self._prune()
         return True
 
-    def add_many(self, samples: Iterable[AttitudeSample]) -> None:
-        for s in samples:
-            self.add_attitude(s)
-
     def add_gyro(self, sample: ImuSample) -> None:
         """Keep the IMU gyro reading (``gyro_frd`` at ``t_meas_s``) for :meth:`gyro_frd`."""
         t = float(sample.t_meas_s)
@@ -144,9 +139,6 @@ class AttitudeHistory:
     @property
     def t_last_s(self) -> float | None:
         return self._t[-1] if self._t else None
-
-    def covers(self, t_s: float) -> bool:
-        return self._locate(float(t_s)) is not None
 
     def _locate(self, t: float) -> tuple[int, float] | None:
         """(k, s): segment index and fraction, s > 1 meaning extrapolation past the last node."""

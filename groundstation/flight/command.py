@@ -14,7 +14,6 @@ from groundstation.config import Config
 from groundstation.config.sections import HeightLaw, SlopeMode
 from groundstation.core.baselines import LinearFlowRegulator, RangefinderPD
 from groundstation.core.control import (
-    GRAVITY_MPS2,
     ControlInput,
     ControllerConfig,
     ControlLimits,
@@ -25,7 +24,7 @@ from groundstation.core.control import (
     velocity_hold_thrust_vector,
 )
 from groundstation.core.estimator import TerrainEstimate
-from groundstation.core.frames import frame_from_normal_and_heading
+from groundstation.core.frames import GRAVITY_MPS2, frame_from_normal_and_heading
 from groundstation.core.thrust import HoverEstimate, HoverEstimatorConfig, update_hover_estimate
 from groundstation.core.types import AttitudeCommand, ImuSample
 from groundstation.flight.records import Setpoints
@@ -80,7 +79,6 @@ class Commander:
         self.hover = HoverEstimate(0.4)
         self.yaw_hold_rad: float | None = None
         self.active_mode = CommandMode.NONE
-        self.last_command: AttitudeCommand | None = None
         self._throttles: deque[tuple[float, float]] = deque(maxlen=16)
         """(t, throttle) of the recent targets, for the hover-throttle estimate"""
 
@@ -188,6 +186,5 @@ class Commander:
         return self._sent(AttitudeCommand(t_s=t_s, q_ned_frd=q, thrust_n=T, saturated=active))
 
     def _sent(self, cmd: AttitudeCommand) -> AttitudeCommand:
-        self.last_command = cmd
         self._throttles.append((cmd.t_s, self.hover.hover_throttle * cmd.thrust_n / self.hover_thrust_n))
         return cmd

@@ -93,7 +93,9 @@ def decide(req: Request, state: FlightState, obs: Observations, sp: Setpoints, c
         return _refuse(f"nothing to abort in state {s.value}")
     if k is RequestKind.ARM:
         if s is not FlightState.READY:
-            because = "pre-flight checks have not passed" if s is FlightState.CONNECTED else f"state is {s.value}"
+            because = (
+                "pre-flight checks have not passed" if s is FlightState.CONNECTED else f"state is {s.value}"
+            )
             return _refuse(f"cannot arm: {because}")
         guided = cfg.flight.takeoff_method is TakeoffMethod.GUIDED
         return _accept(

@@ -63,7 +63,6 @@ class Supervisor:
     engaged_at_s: float | None = None
     lyap: LyapunovMonitor | None = None
     _hold_since: float | None = None
-    _climb_since: float | None = None
     _arm_deadline: float | None = None
     _arm_next_try: float = 0.0
     _land_after_link: bool = False
@@ -226,7 +225,6 @@ class Supervisor:
                 )
                 if fs.clearance_action is ClearanceAction.CLIMB:
                     self._failsafe(t, kind, f"climb at {fs.climb_rate_mps:g} m/s", danger)
-                    self._climb_since = t
                     self.fsm.go(t, FlightState.CLIMB, danger)
                     return CommandMode.CLIMB
                 self._failsafe(t, kind, self._fallback_name(), danger)

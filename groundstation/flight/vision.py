@@ -98,8 +98,4 @@ class VisionChain:
     def latency_confidence(self) -> float | None:
         return None if self._lat_est is None else float(self._lat_est.confidence)
 
-    @property
-    def latency_estimate(self) -> LatencyEstimate | None:
-        return self._lat_est
-
 

@@ -70,7 +70,6 @@ class _Frames:
         self.rows = {seq: (idx, t_recv) for idx, seq, t_recv, _ in read_frames(folder)}
         self.cap = cv2.VideoCapture(str(folder / "video.mkv"))
         self.next_index = 0
-        self.gray = True
 
     def get(self, seq: int) -> VideoFrame | None:
         row = self.rows.get(seq)
