@@ -42,11 +42,13 @@ from groundstation.ports import (
     CommandRejected,
     CommandResult,
     LinkError,
+    LinkHealth,
     LinkSample,
     SendTiming,
     TruthSource,
     VehicleLink,
     VideoFrame,
+    VideoHealth,
     VideoLost,
     VideoSource,
 )
@@ -157,7 +159,8 @@ class FlightApp:
 
     def request(self, req: Request) -> RequestResult:
         with self._lock:
-            obs = self._observe(self.clock.now(), self.current.estimate)
+            obs = self._observe(self.clock.now(), self.current.estimate, self.link.health(),
+                                self.video.health())
             res = self.supervisor.request(req, obs)
             if self.flight_log is not None:
                 self.flight_log.event("request", obs.t_s, request=req.kind.value, values=req.values,
@@ -214,7 +217,8 @@ class FlightApp:
             t_frontend = stage.lap()
             est = self.pipeline.estimate(t)
             t_estimator = stage.lap()
-            obs = self._observe(t, est)
+            health, video_health = self.link.health(), self.video.health()
+            obs = self._observe(t, est, health, video_health)
             mode = self.supervisor.step(obs)
             truth = self.truth.current() if self.truth is not None else None
             due = t - self._last_cmd_t >= 1.0 / self.cfg.flight.command_rate_min_hz - 1e-6
@@ -246,7 +250,7 @@ class FlightApp:
                     yaw_hold_rad=self.pipeline.commander.yaw_hold_rad,
                     hover_throttle=self.pipeline.hover_throttle, command=cmd,
                     truth=truth if new is not None else None))
-            self._snapshot = build_snapshot(self, t, obs, mode, truth)
+            self._snapshot = build_snapshot(self, t, obs, mode, truth, health, video_health)
         self.stats.loop_ms.append(stage.total_ms())
         if len(self.stats.loop_ms) > 200000:
             del self.stats.loop_ms[:100000]
@@ -293,11 +297,11 @@ class FlightApp:
         self._last_cmd_t = t
         return sent
 
-    def _observe(self, t: float, est: TerrainEstimate | None) -> Observations:
+    def _observe(self, t: float, est: TerrainEstimate | None, health: LinkHealth,
+                 video_health: VideoHealth) -> Observations:
         p = self.pipeline
         tel = p.telemetry
-        health = self.link.health()
-        self.preflight = live_checks(self.preflight, health, self.video.health(), tel.last_velocity_recv_s,
+        self.preflight = live_checks(self.preflight, health, video_health, tel.last_velocity_recv_s,
                                      self.cfg, t)
         return Observations(
             t_s=t, status=self.link.status, heartbeat_age_s=health.heartbeat_age_s,

@@ -83,7 +83,7 @@ class AppSnapshot:
 
 
 def build_snapshot(app: FlightApp, t: float, obs: Observations, mode: CommandMode,
-                   truth: TruthSample | None) -> AppSnapshot:
+                   truth: TruthSample | None, link: LinkHealth, video: VideoHealth) -> AppSnapshot:
     """From the loop's typed records: cheap (references to immutable values), built every iteration."""
     p = app.pipeline
     tel = p.telemetry
@@ -107,7 +107,7 @@ def build_snapshot(app: FlightApp, t: float, obs: Observations, mode: CommandMod
     return AppSnapshot(
         t_s=t, state=app.fsm.state, state_reason=trs[-1].reason if trs else "",
         command_mode=mode, vehicle_mode=None if st is None else st.mode,
-        armed=bool(st is not None and st.armed), link=app.link.health(), video=app.video.health(),
+        armed=bool(st is not None and st.armed), link=link, video=video,
         video_latency_s=p.vision.latency_s, video_latency_confidence=p.vision.latency_confidence,
         estimate=view, command=cmd, thrust_n=None if cmd is None else cmd.thrust_n,
         tilt_deg=None if cmd is None else float(np.degrees(tilt_of(quat_to_rot(cmd.q_ned_frd)))),
