@@ -89,7 +89,7 @@ class FlightApp:
         self.t_start_s = t0
         """ground time the application started (reports give times relative to it)"""
         self.fsm = Fsm(t0)
-        self.supervisor = Supervisor(cfg, self.fsm, self._emit)
+        self.supervisor = Supervisor(cfg, self.fsm)
         self.pipeline = Pipeline(cfg)
         self.stats = LoopStats()
         self.preflight = PreflightReport()
@@ -162,6 +162,7 @@ class FlightApp:
             obs = self._observe(self.clock.now(), self.current.estimate, self.link.health(),
                                 self.video.health())
             res = self.supervisor.request(req, obs)
+            self._run_actions()
             if self.flight_log is not None:
                 self.flight_log.event("request", obs.t_s, request=req.kind.value, values=req.values,
                                       override=req.override, source=req.source,
@@ -220,6 +221,7 @@ class FlightApp:
             health, video_health = self.link.health(), self.video.health()
             obs = self._observe(t, est, health, video_health)
             mode = self.supervisor.step(obs)
+            self._run_actions()
             truth = self.truth.current() if self.truth is not None else None
             due = t - self._last_cmd_t >= 1.0 / self.cfg.flight.command_rate_min_hz - 1e-6
             commanded = self.fsm.state in COMMANDING and mode is not CommandMode.NONE and (
@@ -313,18 +315,19 @@ class FlightApp:
 
     # --- link actions -------------------------------------------------------------------------
 
-    def _emit(self, action: Action) -> None:
-        if self.flight_log is not None:
-            self.flight_log.event("action", self.clock.now(), action=action.kind.value,
-                                  mode=action.mode.value if action.mode else None,
-                                  value=action.value, reason=action.reason)
-        if self.lockstep:
-            if isinstance(self.clock, CooperativeClock):  # runs between iterations, on sim time
-                self.clock.submit(lambda: self._results.put((action, self._execute(action))))
+    def _run_actions(self) -> None:
+        """Hand the supervisor's new link actions to the command worker (never run on the loop)."""
+        for action in self.supervisor.take_actions():
+            if self.flight_log is not None:
+                self.flight_log.event("action", self.clock.now(), action=action.kind.value,
+                                      mode=action.mode.value if action.mode else None,
+                                      value=action.value, reason=action.reason)
+            if not self.lockstep:
+                self._actions.put(action)
+            elif isinstance(self.clock, CooperativeClock):  # runs between iterations, on sim time
+                self.clock.submit(lambda a=action: self._results.put((a, self._execute(a))))
             else:
                 self._results.put((action, self._execute(action)))
-        else:
-            self._actions.put(action)
 
     def _worker(self) -> None:
         while not self._stop.is_set():
@@ -360,6 +363,7 @@ class FlightApp:
             except queue.Empty:
                 return
             self.supervisor.on_result(t, action, res.accepted, res.reasons)
+            self._run_actions()
             if self.flight_log is not None:
                 self.flight_log.event("action_result", t, action=action.kind.value,
                                       accepted=res.accepted, result=res.result, reasons=list(res.reasons))

@@ -13,7 +13,6 @@ Safety rules, in order of precedence:
 
 from __future__ import annotations
 
-from collections.abc import Callable
 from dataclasses import dataclass, field
 
 from groundstation.config import Config
@@ -53,8 +52,6 @@ from groundstation.flight.types import (
 class Supervisor:
     cfg: Config
     fsm: Fsm
-    emit: Callable[[Action], None]
-    """runs a link action (possibly on a worker thread); results come back via on_result"""
     setpoints: Setpoints = Setpoints(0.0, 0.0, 1.0, 0.0)
     failsafes: list[FailsafeEvent] = field(default_factory=list)
     prearm_reasons: tuple[str, ...] = ()
@@ -72,9 +69,17 @@ class Supervisor:
     _takeoff_height: float = 0.0
     _preflight_bad_since: float | None = None
 
+    _outbox: list[Action] = field(default_factory=list)
+
     def __post_init__(self) -> None:
         c = self.cfg.control
         self.setpoints = Setpoints(c.kp, c.kd, c.omega_star, c.v_star_mps)
+
+    def take_actions(self) -> list[Action]:
+        """The link actions decided since the last call, in order, for the loop to run (results come
+        back through :meth:`on_result`)."""
+        out, self._outbox = self._outbox, []
+        return out
 
     # --- operator requests ------------------------------------------------------------------------
 
@@ -348,7 +353,7 @@ class Supervisor:
 
     def _do(self, t: float, action: Action) -> None:
         self.pending.append(Pending(action, t))
-        self.emit(action)
+        self._outbox.append(action)
 
     def _set_mode(self, t: float, mode: FlightMode, reason: str) -> None:
         self.expected_mode = mode

@@ -23,11 +23,8 @@ class Vehicle:
         self.sup = None
         self.refuse_arm = 0
 
-    def emit(self, action):
-        self.actions.append(action)
-        self._pending = action
-
     def settle(self, t):
+        self.actions += self.sup.take_actions()
         while self.actions:
             a = self.actions.pop(0)
             ok, reasons = True, ()
@@ -69,7 +66,7 @@ def rig():
     cfg = load_config()
     fsm = Fsm(0.0)
     veh = Vehicle()
-    sup = Supervisor(cfg, fsm, veh.emit)
+    sup = Supervisor(cfg, fsm)
     veh.sup = sup
     return cfg, fsm, veh, sup
 
@@ -151,7 +148,7 @@ def test_pilot_mode_switch_stops_commanding_at_once(rig):
     # and nothing is commanded afterwards, no automatic mode change back
     for k in range(10):
         assert sup.step(obs(veh, t + 0.1 * k)) is CommandMode.NONE
-    assert not any(a.kind is ActionKind.SET_MODE for a in veh.actions)
+    assert not any(a.kind is ActionKind.SET_MODE for a in sup.take_actions())
 
 
 def test_video_loss_holds_then_lands(rig):
