@@ -34,10 +34,13 @@ class Plan:
     _t0: float | None = None
     _t_step: float = 0.0
     _failsafe_seen: int = 0
+    _t_following: float | None = None
+    """when the state machine was first seen FOLLOWING in the follow step"""
 
     def _to(self, t: float, step: PlanStep) -> None:
         self.step_name = step
         self._t_step = t
+        self._t_following = None
 
     def finish(self, reason: ExitReason, detail: str) -> None:
         if self.exit_reason is None:
@@ -103,7 +106,13 @@ class Plan:
                 return Request(RequestKind.ENGAGE, source="plan")
             return None
         if s is PlanStep.FOLLOWING:
-            done_t = t - self._t_step >= self.flight.follow_time_s
+            # the follow time counts from when the state machine reports FOLLOWING, not from the
+            # request (the request may wait for the loop), so that it is really followed that long
+            if self._t_following is None:
+                if state is not FlightState.FOLLOWING:
+                    return None
+                self._t_following = t
+            done_t = t - self._t_following >= self.flight.follow_time_s
             done_d = self.flight.follow_distance_m > 0 and distance_m >= self.flight.follow_distance_m
             if done_t or done_d:
                 self._to(t, PlanStep.LANDING)
