@@ -12,12 +12,15 @@ import threading
 from typing import Any
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
+from pymavlink.dialects.v20.ardupilotmega import MAVLink_message as MAVLinkMessage
 
 log = logging.getLogger(__name__)
 
-MAVLinkMessage = mavlink.MAVLink_message
+__all__ = ["MAVLinkMessage", "MavCodec", "mav", "msg_id", "text_of"]
+
 mav = mavlink
-"""the generated dialect module (enums and constants: ``mav.MAV_CMD_COMPONENT_ARM_DISARM``, ...)"""
+"""the generated dialect module (enums and constants: ``mav.MAV_CMD_COMPONENT_ARM_DISARM``,
+``mav.MAV_RESULT_ACCEPTED``, ``mav.COPTER_MODE_GUIDED_NOGPS``, ...)"""
 
 
 class _NullFile:
@@ -100,11 +103,6 @@ class MavCodec:
 def msg_id(name: str) -> int:
     """MAVLink message id of a message name (``"ATTITUDE"`` → 30); ``KeyError`` when unknown."""
     return int(getattr(mavlink, f"MAVLINK_MSG_ID_{name.upper()}"))
-
-
-def msg_name(mid: int) -> str | None:
-    cls = mavlink.mavlink_map.get(int(mid))
-    return None if cls is None else str(cls.msgname)
 
 
 def text_of(field: Any) -> str:

@@ -13,7 +13,9 @@ from typing import Any
 
 import numpy as np
 
+from groundstation.core.control import GRAVITY_MPS2
 from groundstation.core.types import (
+    Arr,
     AttitudeSample,
     BatterySample,
     ImuSample,
@@ -21,8 +23,13 @@ from groundstation.core.types import (
     VelocitySample,
 )
 
-G0 = 9.80665
 Sample = AttitudeSample | ImuSample | VelocitySample | PositionSample | BatterySample
+Converter = Callable[[Any, float, float], list[Sample]]
+"""``converter(msg, t_meas_s, t_recv_s)``"""
+
+
+def _vec(*values: float) -> Arr:
+    return np.array(values, dtype=float)
 
 
 def vehicle_time_s(msg: Any) -> float | None:
@@ -61,7 +68,8 @@ def euler_quat(roll: float, pitch: float, yaw: float) -> tuple[float, float, flo
 def attitude(msg: Any, t_meas: float, t_recv: float) -> list[Sample]:
     _finite(msg.roll, msg.pitch, msg.yaw)
     q = euler_quat(msg.roll, msg.pitch, msg.yaw)
-    return [AttitudeSample(t_meas, t_recv, q, (msg.rollspeed, msg.pitchspeed, msg.yawspeed))]
+    return [AttitudeSample(t_meas, t_recv, _vec(*q), _vec(msg.rollspeed, msg.pitchspeed,
+                                                           msg.yawspeed))]
 
 
 def attitude_quaternion(msg: Any, t_meas: float, t_recv: float) -> list[Sample]:
@@ -70,24 +78,24 @@ def attitude_quaternion(msg: Any, t_meas: float, t_recv: float) -> list[Sample]:
     n = float(np.linalg.norm(q))
     if not 0.9 < n < 1.1:
         raise ValueError(f"ATTITUDE_QUATERNION: |q| = {n}")
-    return [AttitudeSample(t_meas, t_recv, q / n, (msg.rollspeed, msg.pitchspeed, msg.yawspeed))]
+    return [AttitudeSample(t_meas, t_recv, q / n, _vec(msg.rollspeed, msg.pitchspeed,
+                                                       msg.yawspeed))]
 
 
 def highres_imu(msg: Any, t_meas: float, t_recv: float) -> list[Sample]:
-    return [ImuSample(t_meas, t_recv, (msg.xgyro, msg.ygyro, msg.zgyro),
-                      (msg.xacc, msg.yacc, msg.zacc))]
+    return [ImuSample(t_meas, t_recv, _vec(msg.xgyro, msg.ygyro, msg.zgyro),
+                      _vec(msg.xacc, msg.yacc, msg.zacc))]
 
 
 def scaled_imu(msg: Any, t_meas: float, t_recv: float) -> list[Sample]:
     """SCALED_IMU / RAW_IMU as ArduPilot sends them: accel in milli-g, gyro in mrad/s."""
-    return [ImuSample(t_meas, t_recv,
-                      (msg.xgyro * 1e-3, msg.ygyro * 1e-3, msg.zgyro * 1e-3),
-                      (msg.xacc * 1e-3 * G0, msg.yacc * 1e-3 * G0, msg.zacc * 1e-3 * G0))]
+    return [ImuSample(t_meas, t_recv, _vec(msg.xgyro, msg.ygyro, msg.zgyro) * 1e-3,
+                      _vec(msg.xacc, msg.yacc, msg.zacc) * 1e-3 * GRAVITY_MPS2)]
 
 
 def local_position_ned(msg: Any, t_meas: float, t_recv: float) -> list[Sample]:
-    return [PositionSample(t_meas, t_recv, (msg.x, msg.y, msg.z)),
-            VelocitySample(t_meas, t_recv, (msg.vx, msg.vy, msg.vz))]
+    return [PositionSample(t_meas, t_recv, _vec(msg.x, msg.y, msg.z)),
+            VelocitySample(t_meas, t_recv, _vec(msg.vx, msg.vy, msg.vz))]
 
 
 def global_position_int(msg: Any, t_meas: float, t_recv: float) -> list[Sample]:
@@ -95,7 +103,7 @@ def global_position_int(msg: Any, t_meas: float, t_recv: float) -> list[Sample]:
     if msg.lat == 0 and msg.lon == 0 and msg.alt == 0 and msg.vx == 0 and msg.vy == 0 \
             and msg.vz == 0:
         return []
-    return [VelocitySample(t_meas, t_recv, (msg.vx * 1e-2, msg.vy * 1e-2, msg.vz * 1e-2))]
+    return [VelocitySample(t_meas, t_recv, _vec(msg.vx, msg.vy, msg.vz) * 1e-2)]
 
 
 def sys_status(msg: Any, t_meas: float, t_recv: float) -> list[Sample]:
@@ -117,7 +125,7 @@ def battery_status(msg: Any, t_meas: float, t_recv: float) -> list[Sample]:
 
 
 #: message name → converter; the IMU family feeds one "IMU" stream
-CONVERTERS: dict[str, Callable[[Any, float, float], list[Sample]]] = {
+CONVERTERS: dict[str, Converter] = {
     "ATTITUDE": attitude,
     "ATTITUDE_QUATERNION": attitude_quaternion,
     "HIGHRES_IMU": highres_imu,

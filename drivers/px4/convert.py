@@ -7,8 +7,11 @@ import logging
 import math
 from typing import Any
 
+import numpy as np
+
 from drivers.transport import parse_url
 from groundstation.core.types import (
+    Arr,
     AttitudeSample,
     BatterySample,
     ImuSample,
@@ -18,6 +21,10 @@ from groundstation.core.types import (
 )
 
 log = logging.getLogger(__name__)
+
+
+def _vec(*values: float) -> Arr:
+    return np.array(values, dtype=float)
 
 
 def mavsdk_url(url: str, default_baud: int = 57600) -> str:
@@ -44,22 +51,23 @@ def severity_of(status_type: int) -> int:
 
 
 def attitude(q: Any, rates: Any, t_meas: float, t_recv: float) -> AttitudeSample:
-    w = (rates.roll_rad_s, rates.pitch_rad_s, rates.yaw_rad_s) if rates is not None else (0, 0, 0)
-    return AttitudeSample(t_meas, t_recv, (q.w, q.x, q.y, q.z), w)
+    w = (_vec(rates.roll_rad_s, rates.pitch_rad_s, rates.yaw_rad_s) if rates is not None
+         else np.zeros(3))
+    return AttitudeSample(t_meas, t_recv, _vec(q.w, q.x, q.y, q.z), w)
 
 
 def imu(m: Any, t_meas: float, t_recv: float) -> ImuSample:
     g, a = m.angular_velocity_frd, m.acceleration_frd
-    return ImuSample(t_meas, t_recv, (g.forward_rad_s, g.right_rad_s, g.down_rad_s),
-                     (a.forward_m_s2, a.right_m_s2, a.down_m_s2))
+    return ImuSample(t_meas, t_recv, _vec(g.forward_rad_s, g.right_rad_s, g.down_rad_s),
+                     _vec(a.forward_m_s2, a.right_m_s2, a.down_m_s2))
 
 
 def velocity(v: Any, t_meas: float, t_recv: float) -> VelocitySample:
-    return VelocitySample(t_meas, t_recv, (v.north_m_s, v.east_m_s, v.down_m_s))
+    return VelocitySample(t_meas, t_recv, _vec(v.north_m_s, v.east_m_s, v.down_m_s))
 
 
 def position(p: Any, t_meas: float, t_recv: float) -> PositionSample:
-    return PositionSample(t_meas, t_recv, (p.north_m, p.east_m, p.down_m))
+    return PositionSample(t_meas, t_recv, _vec(p.north_m, p.east_m, p.down_m))
 
 
 def battery(b: Any, t_recv: float) -> BatterySample:
