@@ -3,14 +3,24 @@
     link = ArduPilotLink("udpin:0.0.0.0:14550", MonotonicClock(), cfg.link)          # real time
     link = ArduPilotLink(pipe_end, runner.clock(), cfg.link, threaded=False)          # lockstep
     ident = link.connect(); link.request_rates(cfg.link.rates_hz())
-    setup = link.prepare_attitude_control()
+    setup = link.params.prepare_attitude_control()
     link.set_hover_throttle(setup.hover_throttle_param, m * g)
+    link.commands.set_mode(FlightMode.GUIDED_NOGPS); link.commands.arm()
+    timing = link.send_attitude_target(cmd)
+    for m in link.take_messages(): recorder.mavlink(m.outgoing, m.t_s, m.raw)   # the .tlog
+
+Composed like MAVSDK's plugins, each part owning its state: the :class:`MavlinkSession` (transport,
+reader, clock sync, raw-message buffer), :class:`ArduPilotCommands` (``link.commands``: the
+COMMAND_ACK table, the mode and arming expectations) and :class:`ArduPilotParams` (``link.params``:
+the PARAM_VALUE cache, ATC_ANGLE_BOOST). The parts are made with the session by :meth:`connect` and
+register the messages they handle with it; the link itself keeps the HEARTBEAT status, the stream
+rates and the attitude-target path.
 
 Thrust: targets carry newtons; the driver sends ``throttle = hover_throttle * thrust_n /
 hover_thrust_n`` as GUID_OPTIONS-bit-3 normalised thrust. ArduPilot multiplies that thrust by
 ``1 / cos(tilt)`` of its CURRENT attitude when ATC_ANGLE_BOOST = 1 (AC_AttitudeControl_Multi::
 get_throttle_boosted, applied by ModeGuided::angle_control_run through set_throttle_out(.., true,
-..)). :meth:`prepare_attitude_control` sets ATC_ANGLE_BOOST = 0 (LinkConfig.disable_angle_boost)
+..)). ``params.prepare_attitude_control`` sets ATC_ANGLE_BOOST = 0 (LinkConfig.disable_angle_boost)
 so the thrust sent is the collective thrust; whenever the driver knows or must assume the boost is
 on (its default is 1, and any PARAM_VALUE seen updates it), it divides the boost out, multiplying
 by cos(tilt) of the latest measured attitude (or of the commanded one when that is stale).
@@ -20,22 +30,18 @@ from __future__ import annotations
 
 import logging
 import math
+import time
 from collections.abc import Mapping
-from typing import Any
+from typing import TYPE_CHECKING
 
 import numpy as np
 
-from drivers.mavlink.codec import mav, msg_id, text_of
+from drivers.mavlink.codec import MAVLinkMessage, mav, msg_id
 from drivers.mavlink.commands import ArduPilotCommands
-from drivers.mavlink.modes import (
-    MAV_AUTOPILOT_ARDUPILOTMEGA,
-    MAV_AUTOPILOT_PX4,
-    MAV_MODE_FLAG_SAFETY_ARMED,
-    copter_mode,
-    px4_mode,
-)
+from drivers.mavlink.modes import copter_mode, px4_mode
 from drivers.mavlink.params import ArduPilotParams
-from drivers.mavlink.session import IMU_NAMES, MavlinkSession
+from drivers.mavlink.session import IMU_NAMES, RAW_CAPACITY, MavlinkSession
+from drivers.pending import PendingChange
 from drivers.transport import ByteTransport, open_transport
 from groundstation.config.link import LinkConfig
 from groundstation.core.frames import quat_to_rot
@@ -49,57 +55,68 @@ from groundstation.ports import (
     LinkHealth,
     LinkLost,
     LinkSample,
-    MessageTap,
+    RawMessage,
+    SendTiming,
     VehicleIdentity,
+    VehicleLink,
 )
 
 log = logging.getLogger(__name__)
+
 
 def _version_text(v: int) -> str:
     kinds = {0: "-dev", 64: "-alpha", 128: "-beta", 192: "-rc", 255: ""}
     return f"{(v >> 24) & 0xFF}.{(v >> 16) & 0xFF}.{(v >> 8) & 0xFF}{kinds.get(v & 0xFF, '')}"
 
 
-class ArduPilotLink(ArduPilotCommands, ArduPilotParams):
-    """See the module docstring. ``source`` is a connection string or a ready transport."""
-
-    kind = AutopilotKind.ARDUPILOT
+class ArduPilotLink:
+    """See the module docstring. ``source`` is a connection string or a ready transport;
+    ``raw_capacity`` bounds the messages kept for :meth:`take_messages`."""
 
     def __init__(self, source: str | ByteTransport, clock: Clock, cfg: LinkConfig | None = None, *,
-                 threaded: bool = True):
+                 threaded: bool = True, raw_capacity: int = RAW_CAPACITY):
         self.cfg = cfg or LinkConfig()
         self.clock = clock
         self._source = source
+        self._threaded = threaded
+        self._raw_capacity = raw_capacity
         self._s: MavlinkSession | None = None
+        self._commands: ArduPilotCommands | None = None
+        self._params: ArduPilotParams | None = None
         self._identity: VehicleIdentity | None = None
         self._status: VehicleStatus | None = None
-        self._threaded = threaded
-        self._acks: dict[int, tuple[int, float]] = {}
-        self._params: dict[str, tuple[float, int, int]] = {}
-        """name → (value, MAV_PARAM_TYPE, arrival number); the number orders replies after
-        requests"""
-        self._param_seq = 0
-        self._intervals: dict[int, int] = {}
+        self._pending_mode = PendingChange[FlightMode]()
+        self._pending_arm = PendingChange[bool]()
         self._requested: dict[str, float] = {}
         self._imu_name = "HIGHRES_IMU"
         self._imu_requested_s: float | None = None
         self._low_rates: set[str] = set()
         self._next_rate_check_s = 0.0
-        self._pending_mode: tuple[FlightMode, float] | None = None
-        self._pending_arm: tuple[bool, float] | None = None
         self._hover: tuple[float, float] | None = None
-        self._angle_boost: bool = True  # ArduPilot's default until a PARAM_VALUE says otherwise
         self._targets_sent = 0
         self._firmware = ""
-        self._tap: MessageTap | None = None
 
-    # --- connection ---------------------------------------------------------------------------
+    # --- the parts ----------------------------------------------------------------------------
 
     @property
     def session(self) -> MavlinkSession:
         if self._s is None:
             raise LinkLost("not connected: call connect() first")
         return self._s
+
+    @property
+    def commands(self) -> ArduPilotCommands:
+        if self._commands is None:
+            raise LinkLost("not connected: call connect() first")
+        return self._commands
+
+    @property
+    def params(self) -> ArduPilotParams:
+        if self._params is None:
+            raise LinkLost("not connected: call connect() first")
+        return self._params
+
+    # --- connection ---------------------------------------------------------------------------
 
     def connect(self, timeout_s: float | None = None) -> VehicleIdentity:
         timeout = self.cfg.connect_timeout_s if timeout_s is None else timeout_s
@@ -109,29 +126,33 @@ class ArduPilotLink(ArduPilotCommands, ArduPilotParams):
                 transport = open_transport(src, self.cfg.baud) if isinstance(src, str) else src
             except OSError as exc:  # refused, no such device, address in use
                 raise LinkLost(f"cannot open {src}: {exc}") from exc
-            s = MavlinkSession(transport, self.clock, self.cfg, threaded=self._threaded)
-            s.handlers.update(HEARTBEAT=self._on_heartbeat, COMMAND_ACK=self._on_ack,
-                              PARAM_VALUE=self._on_param, AUTOPILOT_VERSION=self._on_version,
-                              MESSAGE_INTERVAL=self._on_interval)
-            s.on_reboot = self._on_reboot
-            s.set_tap(self._tap)
+            s = MavlinkSession(transport, self.clock, self.cfg, threaded=self._threaded,
+                               on_reboot=self._on_reboot, raw_capacity=self._raw_capacity)
+            s.register("HEARTBEAT", self._on_heartbeat)
+            s.register("AUTOPILOT_VERSION", self._on_version)
+            self._commands = ArduPilotCommands(s, self.clock, self.cfg, status=lambda: self._status,
+                                               pending_mode=self._pending_mode,
+                                               pending_arm=self._pending_arm)
+            self._params = ArduPilotParams(s, self.clock, self.cfg)
             self._s = s
             s.start()
         s = self._s
         s.send_heartbeat()
-        if not s.wait_until(lambda: s.first_heartbeat is not None, timeout):
+        found = s.wait_until(lambda: s.first_heartbeat is not None, timeout)
+        hb = s.first_heartbeat
+        if not found or hb is None:
             url = s.transport.url
             if isinstance(self._source, str):  # ours to close; connect() may be called again
                 self.close()
-                self._s = None
+                self._s = self._commands = self._params = None
             raise LinkLost(f"no autopilot HEARTBEAT within {timeout:.1f} s on {url}")
-        hb = s.first_heartbeat
         s.begin_sync()
         s.command_long(mav.MAV_CMD_REQUEST_MESSAGE, [mav.MAVLINK_MSG_ID_AUTOPILOT_VERSION])
-        self._request_param("ATC_ANGLE_BOOST")
+        self.params.request("ATC_ANGLE_BOOST")
         s.wait_until(lambda: bool(self._firmware), min(1.0, timeout))
-        autopilot = {MAV_AUTOPILOT_ARDUPILOTMEGA: AutopilotKind.ARDUPILOT,
-                     MAV_AUTOPILOT_PX4: AutopilotKind.PX4}.get(hb.autopilot, AutopilotKind.OTHER)
+        autopilot = {mav.MAV_AUTOPILOT_ARDUPILOTMEGA: AutopilotKind.ARDUPILOT,
+                     mav.MAV_AUTOPILOT_PX4: AutopilotKind.PX4}.get(hb.autopilot,
+                                                                   AutopilotKind.OTHER)
         self._identity = VehicleIdentity(s.target_system or 0, s.target_component, autopilot,
                                          int(hb.type), self._firmware)
         log.info("connected: %s", self._identity)
@@ -146,10 +167,10 @@ class ArduPilotLink(ArduPilotCommands, ArduPilotParams):
     def identity(self) -> VehicleIdentity | None:
         return self._identity
 
-    def set_message_tap(self, tap: MessageTap | None) -> None:
-        self._tap = tap
-        if self._s is not None:
-            self._s.set_tap(tap)
+    def take_messages(self) -> list[RawMessage]:
+        """Every whole MAVLink message written or read since the last call, oldest first, as
+        sent and as received (before any filtering), stamped when written or read."""
+        return [] if self._s is None else self._s.take_messages()
 
     # --- telemetry ----------------------------------------------------------------------------
 
@@ -192,8 +213,8 @@ class ArduPilotLink(ArduPilotCommands, ArduPilotParams):
 
     def _set_interval(self, mid: int, hz: float) -> bool:
         interval_us = -1 if hz <= 0 else int(1e6 / hz)
-        res = self._command(mav.MAV_CMD_SET_MESSAGE_INTERVAL, [mid, interval_us, 0],
-                            self.cfg.command_timeout_s * (self.cfg.command_retries + 1))
+        res = self.commands.command(mav.MAV_CMD_SET_MESSAGE_INTERVAL, [mid, interval_us, 0],
+                                    self.cfg.command_timeout_s * (self.cfg.command_retries + 1))
         return res == mav.MAV_RESULT_ACCEPTED
 
     def _check_streams(self, now: float) -> None:
@@ -234,13 +255,13 @@ class ArduPilotLink(ArduPilotCommands, ArduPilotParams):
 
     # --- message handlers (reader context, session lock held) ---------------------------------
 
-    def _on_heartbeat(self, m: Any, t: float) -> None:
+    def _on_heartbeat(self, m: MAVLinkMessage, t: float) -> None:
         s = self.session
-        if m.autopilot == MAV_AUTOPILOT_PX4:
+        if m.autopilot == mav.MAV_AUTOPILOT_PX4:
             mode = px4_mode(m.custom_mode)
         else:
             mode = copter_mode(m.custom_mode)
-        armed = bool(m.base_mode & MAV_MODE_FLAG_SAFETY_ARMED)
+        armed = bool(m.base_mode & mav.MAV_MODE_FLAG_SAFETY_ARMED)
         st = VehicleStatus(t, mode, armed, int(m.custom_mode), int(m.system_status))
         prev = self._status
         self._status = st
@@ -248,49 +269,17 @@ class ArduPilotLink(ArduPilotCommands, ArduPilotParams):
         if prev is None:
             return
         if prev.custom_mode != st.custom_mode:
-            pm = self._pending_mode
-            commanded = pm is not None and pm[0] is mode and t <= pm[1]
-            if commanded:
-                self._pending_mode = None
+            commanded = self._pending_mode.claim(mode, t)
             s.samples.append(LinkEvent(t, LinkEventKind.MODE_CHANGED,
                                        f"{prev.mode.value} -> {mode.value}", mode, prev.mode,
                                        commanded))
         if prev.armed != st.armed:
-            pa = self._pending_arm
-            commanded = pa is not None and pa[0] == armed and t <= pa[1]
-            if commanded:
-                self._pending_arm = None
+            commanded = self._pending_arm.claim(armed, t)
             s.samples.append(LinkEvent(t, LinkEventKind.ARMED if armed else LinkEventKind.DISARMED,
                                        "", mode, None, commanded))
 
-    def _on_ack(self, m: Any, t: float) -> None:
-        if m.target_system not in (0, self.cfg.system_id):
-            return
-        self._acks[int(m.command)] = (int(m.result), t)
-
-    def _on_param(self, m: Any, t: float) -> None:
-        name = text_of(m.param_id)
-        value = float(m.param_value)
-        if not math.isfinite(value):
-            self.session.counters["nonfinite"] += 1
-            return
-        self._param_seq += 1
-        self._params[name] = (value, int(m.param_type), self._param_seq)
-        if name == "ATC_ANGLE_BOOST":
-            self._angle_boost = value != 0.0
-
-    def _on_version(self, m: Any, t: float) -> None:
+    def _on_version(self, m: MAVLinkMessage, t: float) -> None:
         self._firmware = _version_text(int(m.flight_sw_version))
-
-    def _on_interval(self, m: Any, t: float) -> None:
-        self._intervals[int(m.message_id)] = int(m.interval_us)
-
-    # --- commands -----------------------------------------------------------------------------
-
-    def _alive(self) -> None:
-        s = self.session
-        if not s.connected and s.first_heartbeat is not None:
-            raise LinkLost("the autopilot is not answering (link lost)")
 
     # --- targets ------------------------------------------------------------------------------
 
@@ -305,7 +294,7 @@ class ArduPilotLink(ArduPilotCommands, ArduPilotParams):
             raise CommandRejected("no newton-to-throttle map: call set_hover_throttle() first")
         h, tn = self._hover
         thr = h * cmd.thrust_n / tn
-        if self._angle_boost:
+        if self.params.angle_boost:
             att = self.session.latest_attitude
             fresh = att is not None and self.clock.now() - att.t_recv_s <= self.cfg.attitude_fresh_s
             q = att.q_ned_frd if fresh and att is not None else cmd.q_ned_frd
@@ -314,17 +303,23 @@ class ArduPilotLink(ArduPilotCommands, ArduPilotParams):
             thr = thr * min(max(c, 0.1), 1.0) / inverted if inverted > 0 else 0.0
         return min(max(thr, 0.0), 1.0)
 
-    def send_attitude_target(self, cmd: AttitudeCommand) -> None:
+    def send_attitude_target(self, cmd: AttitudeCommand) -> SendTiming:
+        """SET_ATTITUDE_TARGET (quaternion + thrust, rates ignored). ``encode_s`` covers the
+        thrust map and packing, ``write_s`` the transport write."""
+        t0 = time.perf_counter()
         s = self.session
         thr = self.throttle_for(cmd)
         q = np.asarray(cmd.q_ned_frd, dtype=float)
         q = q / np.linalg.norm(q)
         t_boot_ms = int(max(0.0, s.sync.to_vehicle(self.clock.now())) * 1000.0) & 0xFFFFFFFF
-        s.send(s.codec.encode("set_attitude_target", t_boot_ms, s.target_system or 0,
-                              s.target_component, 0b00000111,
-                              [float(q[0]), float(q[1]), float(q[2]), float(q[3])],
-                              0.0, 0.0, 0.0, thr))
+        raw = s.codec.encode("set_attitude_target", t_boot_ms, s.target_system or 0,
+                             s.target_component, 0b00000111,
+                             [float(q[0]), float(q[1]), float(q[2]), float(q[3])],
+                             0.0, 0.0, 0.0, thr)
+        encode_s = time.perf_counter() - t0
+        write_s = s.send(raw)
         self._targets_sent += 1
+        return SendTiming(encode_s, write_s)
 
     # --- time, status, health -----------------------------------------------------------------
 
@@ -342,7 +337,8 @@ class ArduPilotLink(ArduPilotCommands, ArduPilotParams):
         s = self._s
         with s.lock:
             c = dict(s.counters, bad_frames=s.codec.bad_frames, unknown_messages=s.codec.unknown,
-                     future_clamped=s.sync.future_clamped, timesync_stale=s.sync.stale_replies)
+                     future_clamped=s.sync.future_clamped, timesync_stale=s.sync.stale_replies,
+                     raw_dropped=s.raw_dropped)
             invalid = (c["foreign_system"] + c["nonfinite"] + c["out_of_order"]
                        + c["handler_errors"])
             hb_age = math.inf if s.last_hb_s is None else now - s.last_hb_s
@@ -353,3 +349,7 @@ class ArduPilotLink(ArduPilotCommands, ArduPilotParams):
                 messages_received=s.messages_received, invalid_messages=invalid,
                 bad_bytes=s.codec.bad_bytes, reboots_detected=s.sync.reboots,
                 targets_sent=self._targets_sent, counters=c, requested_hz=dict(self._requested))
+
+
+if TYPE_CHECKING:
+    _conforms: type[VehicleLink] = ArduPilotLink  # mypy proves the structural match

@@ -1,50 +1,40 @@
 """Flight-mode numbers of ArduPilot Copter and PX4, and their mapping to :class:`FlightMode`.
 
 ArduPilot: ``custom_mode`` is the Copter mode number (shared/MAVLINK.md). PX4: ``custom_mode`` packs
-``main_mode`` in bits 16..23 and ``sub_mode`` in bits 24..31 (px4_custom_mode.h); ``base_mode`` has
-MAV_MODE_FLAG_CUSTOM_MODE_ENABLED set. Shared by the drivers and the autopilot emulator.
+``main_mode`` in bits 16..23 and ``sub_mode`` in bits 24..31 (px4_custom_mode.h; the MAVLink
+dialects do not define them); ``base_mode`` has MAV_MODE_FLAG_CUSTOM_MODE_ENABLED set. Shared by the
+drivers and the autopilot emulator. MAVLink's own constants (MAV_MODE_FLAG_*, MAV_AUTOPILOT_*,
+MAV_RESULT_*, MAV_CMD_*) come from pymavlink's dialect, :data:`drivers.mavlink.codec.mav`.
 """
 
 from __future__ import annotations
 
 import enum
 
+from drivers.mavlink.codec import mav
 from groundstation.core.types import FlightMode
 
-MAV_MODE_FLAG_CUSTOM_MODE_ENABLED = 1
-MAV_MODE_FLAG_STABILIZE_ENABLED = 16
-MAV_MODE_FLAG_GUIDED_ENABLED = 8
-MAV_MODE_FLAG_MANUAL_INPUT_ENABLED = 64
-MAV_MODE_FLAG_SAFETY_ARMED = 128
-
-MAV_AUTOPILOT_GENERIC = 0
-MAV_AUTOPILOT_ARDUPILOTMEGA = 3
-MAV_AUTOPILOT_INVALID = 8
-MAV_AUTOPILOT_PX4 = 12
-MAV_TYPE_QUADROTOR = 2
-MAV_TYPE_GCS = 6
-
-#: ArduPilot Copter custom modes (pymavlink's mode_mapping_acm agrees)
+#: ArduPilot Copter custom modes (pymavlink's COPTER_MODE enum)
 COPTER_MODES: dict[FlightMode, int] = {
-    FlightMode.STABILIZE: 0,
-    FlightMode.ACRO: 1,
-    FlightMode.ALT_HOLD: 2,
-    FlightMode.AUTO: 3,
-    FlightMode.GUIDED: 4,
-    FlightMode.LOITER: 5,
-    FlightMode.RTL: 6,
-    FlightMode.LAND: 9,
-    FlightMode.POSHOLD: 16,
-    FlightMode.BRAKE: 17,
-    FlightMode.GUIDED_NOGPS: 20,
-    FlightMode.FLOWHOLD: 22,
+    FlightMode.STABILIZE: mav.COPTER_MODE_STABILIZE,
+    FlightMode.ACRO: mav.COPTER_MODE_ACRO,
+    FlightMode.ALT_HOLD: mav.COPTER_MODE_ALT_HOLD,
+    FlightMode.AUTO: mav.COPTER_MODE_AUTO,
+    FlightMode.GUIDED: mav.COPTER_MODE_GUIDED,
+    FlightMode.LOITER: mav.COPTER_MODE_LOITER,
+    FlightMode.RTL: mav.COPTER_MODE_RTL,
+    FlightMode.LAND: mav.COPTER_MODE_LAND,
+    FlightMode.POSHOLD: mav.COPTER_MODE_POSHOLD,
+    FlightMode.BRAKE: mav.COPTER_MODE_BRAKE,
+    FlightMode.GUIDED_NOGPS: mav.COPTER_MODE_GUIDED_NOGPS,
+    FlightMode.FLOWHOLD: mav.COPTER_MODE_FLOWHOLD,
 }
 COPTER_MODE_OF: dict[int, FlightMode] = {v: k for k, v in COPTER_MODES.items()}
 
-#: ArduPilot's own names (ModeX::name()), used in its STATUSTEXT
+#: ArduPilot's own names of those modes (ModeX::name(), used in its STATUSTEXT): pymavlink's
+#: enum entry names without the prefix
 COPTER_MODE_NAMES: dict[int, str] = {
-    0: "STABILIZE", 1: "ACRO", 2: "ALT_HOLD", 3: "AUTO", 4: "GUIDED", 5: "LOITER", 6: "RTL",
-    9: "LAND", 16: "POSHOLD", 17: "BRAKE", 20: "GUIDED_NOGPS", 22: "FLOWHOLD",
+    n: str(mav.enums["COPTER_MODE"][n].name).removeprefix("COPTER_MODE_") for n in COPTER_MODE_OF
 }
 
 

@@ -1,5 +1,5 @@
 """The plumbing of a MAVLink ground-station link: transport, codec, the one reader, our HEARTBEAT,
-TIMESYNC, liveness, rate metering, time stamping and the sample queue.
+TIMESYNC, liveness, rate metering, time stamping, the sample queue and the raw-message buffer.
 
 Two ways to run, same code:
 
@@ -11,12 +11,18 @@ Two ways to run, same code:
 
 Nothing escapes :meth:`service`: malformed bytes are counted by the codec, messages from another
 system id and non-finite or out-of-order samples are counted and dropped.
+
+The parts of a driver (its commands, its parameters, the link itself) :meth:`register` a handler for
+the message types they own (COMMAND_ACK, PARAM_VALUE, ...): one handler per type, called from the
+reader with the session lock held. Every whole message written or read is kept, bounded, for the
+flight log (:meth:`take_messages`).
 """
 
 from __future__ import annotations
 
 import logging
 import threading
+import time
 from collections import deque
 from collections.abc import Callable
 from typing import Any
@@ -25,8 +31,7 @@ import numpy as np
 
 from drivers.clocksync import ClockSync
 from drivers.mavlink import decode
-from drivers.mavlink.codec import MavCodec, mav
-from drivers.mavlink.modes import MAV_AUTOPILOT_INVALID, MAV_TYPE_GCS
+from drivers.mavlink.codec import MavCodec, MAVLinkMessage, mav
 from drivers.rates import RateMeter
 from drivers.transport import ByteTransport
 from groundstation.config.link import LinkConfig
@@ -35,17 +40,25 @@ from groundstation.ports import (
     Clock,
     LinkEvent,
     LinkEventKind,
+    LinkLost,
     LinkSample,
-    MessageTap,
+    RawMessage,
 )
 
 log = logging.getLogger(__name__)
 
 IMU_NAMES = ("HIGHRES_IMU", "SCALED_IMU", "RAW_IMU")
+RAW_CAPACITY = 10000
+"""raw messages kept for :meth:`MavlinkSession.take_messages` (about 20 s of a busy link)"""
+
+Handler = Callable[[MAVLinkMessage, float], None]
+"""``handler(msg, t_recv_s)``, called by the reader with the session lock held"""
 
 
 class MavlinkSession:
-    def __init__(self, transport: ByteTransport, clock: Clock, cfg: LinkConfig, *, threaded: bool):
+    def __init__(self, transport: ByteTransport, clock: Clock, cfg: LinkConfig, *, threaded: bool,
+                 on_reboot: Callable[[float], None] | None = None,
+                 raw_capacity: int = RAW_CAPACITY):
         self.transport = transport
         self.clock = clock
         self.cfg = cfg
@@ -63,25 +76,32 @@ class MavlinkSession:
         }
         self.target_system: int | None = cfg.target_system or None
         self.target_component = 1
-        self.first_heartbeat: Any | None = None
+        self.first_heartbeat: MAVLinkMessage | None = None
         self.last_rx_s: float | None = None
         self.last_hb_s: float | None = None
         self.connected = False
         self.messages_received = 0
         self.latest_attitude: AttitudeSample | None = None
         self.recent_texts: deque[StatusText] = deque(maxlen=64)
-        self._tap: MessageTap | None = None
+        self._raw: deque[RawMessage] = deque(maxlen=max(1, raw_capacity))
+        self._raw_lock = threading.Lock()
+        self.raw_dropped = 0
+        """raw messages pushed out of the full buffer before anyone took them"""
         self._tx_lock = threading.Lock()
         self._next_hb_s = -1.0
         self._next_ts_s = -1.0
         self._ts_burst = 0
         self._text_chunks: dict[int, list[bytes]] = {}
-        self._reboots_seen = 0
         self._thread: threading.Thread | None = None
         self._running = False
-        self.handlers: dict[str, Callable[[Any, float], None]] = {}
-        """message type → handler(msg, t_recv), registered by the driver"""
-        self.on_reboot: Callable[[float], None] | None = None
+        self._handlers: dict[str, Handler] = {}
+        self._on_reboot = on_reboot
+
+    def register(self, kind: str, handler: Handler) -> None:
+        """Route the messages of type ``kind`` (``"COMMAND_ACK"``) to ``handler``; one per type."""
+        if kind in self._handlers:
+            raise ValueError(f"{kind} already has a handler")
+        self._handlers[kind] = handler
 
     # --- lifecycle ----------------------------------------------------------------------------
 
@@ -106,26 +126,42 @@ class MavlinkSession:
                 self.counters["handler_errors"] += 1
                 log.exception("MAVLink reader error")
 
-    def set_tap(self, tap: MessageTap | None) -> None:
-        self._tap = tap
+    def ensure_alive(self) -> None:
+        """``LinkLost`` once the autopilot, heard before, stopped answering."""
+        if not self.connected and self.first_heartbeat is not None:
+            raise LinkLost("the autopilot is not answering (link lost)")
+
+    # --- raw messages (the flight log) --------------------------------------------------------
+
+    def _keep(self, outgoing: bool, t: float, raw: bytes) -> None:
+        with self._raw_lock:
+            if len(self._raw) == self._raw.maxlen:
+                self.raw_dropped += 1
+            self._raw.append(RawMessage(outgoing, t, raw))
+
+    def take_messages(self) -> list[RawMessage]:
+        """Every message written or read since the last call, oldest first."""
+        with self._raw_lock:
+            out = list(self._raw)
+            self._raw.clear()
+        return out
 
     # --- sending ------------------------------------------------------------------------------
 
-    def send(self, raw: bytes) -> None:
+    def send(self, raw: bytes) -> float:
+        """Write one whole message; returns how long the write took (perf-counter seconds)."""
         with self._tx_lock:
+            t0 = time.perf_counter()
             self.transport.write(raw)
-        tap = self._tap
-        if tap is not None:
-            try:
-                tap(True, self.clock.now(), raw)
-            except Exception:  # a broken tap must not break the link
-                log.exception("message tap failed")
+            write_s = time.perf_counter() - t0
+        self._keep(True, self.clock.now(), raw)
+        return write_s
 
     def encode_send(self, name: str, *args: Any) -> None:
         self.send(self.codec.encode(name, *args))
 
     def send_heartbeat(self) -> None:
-        self.encode_send("heartbeat", MAV_TYPE_GCS, MAV_AUTOPILOT_INVALID, 0, 0,
+        self.encode_send("heartbeat", mav.MAV_TYPE_GCS, mav.MAV_AUTOPILOT_INVALID, 0, 0,
                          mav.MAV_STATE_ACTIVE)
 
     def send_timesync(self, now: float) -> None:
@@ -152,18 +188,13 @@ class MavlinkSession:
         with self.lock:
             self._periodic(now)
 
-    def _dispatch(self, m: Any, t: float) -> None:
-        tap = self._tap
-        if tap is not None:
-            try:
-                tap(False, t, bytes(m.get_msgbuf()))
-            except Exception:
-                log.exception("message tap failed")
+    def _dispatch(self, m: MAVLinkMessage, t: float) -> None:
+        self._keep(False, t, bytes(m.get_msgbuf()))
         src, comp = m.get_srcSystem(), m.get_srcComponent()
         kind = m.get_type()
         if self.target_system is None or self.first_heartbeat is None:
-            autopilot = (kind == "HEARTBEAT" and m.type != MAV_TYPE_GCS
-                         and m.autopilot != MAV_AUTOPILOT_INVALID)
+            autopilot = (kind == "HEARTBEAT" and m.type != mav.MAV_TYPE_GCS
+                         and m.autopilot != mav.MAV_AUTOPILOT_INVALID)
             if autopilot and (self.target_system is None or src == self.target_system):
                 self.target_system, self.target_component = src, comp
                 self.first_heartbeat = m
@@ -195,14 +226,14 @@ class MavlinkSession:
                 self._statustext(m, t)
             if conv is not None:
                 self._telemetry(kind, conv, m, t, tv)
-            handler = self.handlers.get(kind)
+            handler = self._handlers.get(kind)
             if handler is not None:
                 handler(m, t)
         except (ValueError, TypeError, OverflowError, KeyError, IndexError) as exc:
             self.counters["handler_errors"] += 1
             log.debug("dropped %s: %r", kind, exc)
 
-    def _timesync(self, m: Any, t: float) -> None:
+    def _timesync(self, m: MAVLinkMessage, t: float) -> None:
         if m.tc1 == 0:  # the vehicle asks us: answer with our time
             self.encode_send("timesync", max(1, int(round(t * 1e9))), m.ts1)
             return
@@ -211,7 +242,8 @@ class MavlinkSession:
         if self.sync.reboots != before:
             self._rebooted(t)
 
-    def _telemetry(self, kind: str, conv: Any, m: Any, t: float, tv: float | None) -> None:
+    def _telemetry(self, kind: str, conv: decode.Converter, m: MAVLinkMessage, t: float,
+                   tv: float | None) -> None:
         t_meas = t
         if tv is not None:
             if not np.isfinite(tv):
@@ -238,9 +270,9 @@ class MavlinkSession:
                 self.latest_attitude = s
             self._push(s)
 
-    def _statustext(self, m: Any, t: float) -> None:
-        raw = m.text if isinstance(m.text, bytes | bytearray) else str(m.text).encode("utf-8",
-                                                                                      "replace")
+    def _statustext(self, m: MAVLinkMessage, t: float) -> None:
+        raw = bytes(m.text) if isinstance(m.text, bytes | bytearray) else str(m.text).encode(
+            "utf-8", "replace")
         raw = raw.split(b"\x00", 1)[0]
         tid = int(getattr(m, "id", 0) or 0)
         if tid:
@@ -264,8 +296,8 @@ class MavlinkSession:
                                       f"vehicle time went backwards (reboot {self.sync.reboots})"))
         self._ts_burst = 5
         self._next_ts_s = t
-        if self.on_reboot is not None:
-            self.on_reboot(t)
+        if self._on_reboot is not None:
+            self._on_reboot(t)
 
     # --- periodic duties ----------------------------------------------------------------------
 

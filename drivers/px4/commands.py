@@ -1,46 +1,54 @@
-"""The PX4 driver's commands: arm/disarm (MAVSDK action, or COMMAND_LONG for a forced disarm),
-mode changes confirmed by the HEARTBEAT (OFFBOARD through MAVSDK's offboard plugin), take-off.
-Refusals carry PX4's STATUSTEXT reasons.
+"""The PX4 driver's commands (``link.commands``): arm/disarm (MAVSDK action, or COMMAND_LONG for a
+forced disarm), mode changes confirmed by the HEARTBEAT (OFFBOARD through the offboard part),
+take-off. Refusals carry PX4's STATUSTEXT reasons.
 
-A mixin of :class:`drivers.px4.link.Px4Link` (its clock, lock, MAVSDK plugins and status), kept
-apart so that each module stays one concept.
+Sets the mode and arming expectations the telemetry part claims; reads the status and the recent
+STATUSTEXT from the telemetry part.
 """
 
 from __future__ import annotations
 
-from typing import Any
+from collections.abc import Callable
+from typing import TYPE_CHECKING
 
-from drivers.mavlink.modes import MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, PX4_MODES
+from drivers.mavlink.codec import mav
+from drivers.mavlink.commands import FORCE_DISARM
+from drivers.mavlink.modes import PX4_MODES
+from drivers.pending import PendingChange
+from drivers.px4.offboard import Px4Offboard
+from drivers.px4.telemetry import Px4Telemetry
+from groundstation.config.link import LinkConfig
 from groundstation.core.types import FlightMode
-from groundstation.ports import CommandResult
+from groundstation.ports import Clock, CommandResult
+
+if TYPE_CHECKING:
+    from mavsdk.plugins.action.action import Action
+
+CommandLong = Callable[[int, list[float], float], int | None]
+"""``command_long(command, params, timeout_s)`` → the final MAV_RESULT, None without one"""
+
+ACCEPTED = mav.MAV_RESULT_ACCEPTED
 
 
 class Px4Commands:
     """``arm``, ``disarm``, ``set_mode``, ``takeoff`` (see the module docstring)."""
 
-    # state provided by Px4Link
-    cfg: Any
-    clock: Any
-    action: Any
-    offboard: Any
-    _lock: Any
-    _texts: Any
-    _status: Any
-    _pending_mode: Any
-    _pending_arm: Any
-    _last_target_s: float | None
-    _offboard_active: bool
-
-    def _need(self) -> None: ...
-
-    def _command_long(self, command: int, params: list[float], timeout_s: float) -> int | None: ...
-
-    # --- commands -----------------------------------------------------------------------------
+    def __init__(self, action: Action, clock: Clock, cfg: LinkConfig, *, telemetry: Px4Telemetry,
+                 offboard: Px4Offboard, command_long: CommandLong,
+                 pending_mode: PendingChange[FlightMode], pending_arm: PendingChange[bool]):
+        self._action = action
+        self._clock = clock
+        self._cfg = cfg
+        self._tel = telemetry
+        self._offboard = offboard
+        self._command_long = command_long
+        self._pending_mode = pending_mode
+        self._pending_arm = pending_arm
 
     def _reasons(self, t0: float) -> tuple[str, ...]:
-        self.clock.sleep(self.cfg.statustext_grace_s)
-        with self._lock:
-            return tuple(s.text for s in self._texts if s.t_recv_s >= t0 and s.severity <= 4)
+        self._clock.sleep(self._cfg.statustext_grace_s)
+        return tuple(s.text for s in self._tel.texts_since(t0)
+                     if s.severity <= mav.MAV_SEVERITY_WARNING)
 
     def arm(self, timeout_s: float = 5.0) -> CommandResult:
         return self._arm_disarm(True, False, timeout_s)
@@ -49,72 +57,76 @@ class Px4Commands:
         return self._arm_disarm(False, force, timeout_s)
 
     def _arm_disarm(self, arm: bool, force: bool, timeout_s: float) -> CommandResult:
-        self._need()
-        t0 = self.clock.now()
-        with self._lock:
-            self._pending_arm = (arm, t0 + timeout_s + 2.0)
+        tel = self._tel
+        tel.ensure_alive()
+        t0 = self._clock.now()
+        with tel.lock:
+            self._pending_arm.expect(arm, t0 + timeout_s + 2.0)
+        code: int | None
         if force:
-            res = self._command_long(400, [1.0 if arm else 0.0, 21196.0], timeout_s)
-            ok = res == 0
-            code = res
+            code = self._command_long(mav.MAV_CMD_COMPONENT_ARM_DISARM,
+                                      [1.0 if arm else 0.0, FORCE_DISARM], timeout_s)
+            ok = code == ACCEPTED
         else:
             try:
-                (self.action.arm if arm else self.action.disarm)()
-                ok, code = True, 0
+                (self._action.arm if arm else self._action.disarm)()
+                ok, code = True, ACCEPTED
             except Exception as exc:  # ActionError with an ActionResult
                 ok, code = False, int(getattr(exc, "result", -1))
         if ok:
             deadline = t0 + timeout_s
-            while ((self._status is None or self._status.armed != arm)
-                   and self.clock.now() < deadline):
-                self.clock.sleep(0.02)
-            return CommandResult(True, 0)
+            while ((st := tel.status) is None or st.armed != arm) and self._clock.now() < deadline:
+                self._clock.sleep(0.02)
+            return CommandResult(True, ACCEPTED)
         reasons = self._reasons(t0) or (f"{'arm' if arm else 'disarm'} refused (result {code})",)
         return CommandResult(False, code, reasons)
 
     def set_mode(self, mode: FlightMode, timeout_s: float = 5.0) -> CommandResult:
-        self._need()
+        tel = self._tel
+        tel.ensure_alive()
         if mode not in PX4_MODES:
             return CommandResult(False, None, (f"{mode.value} is not a PX4 mode",))
-        t0 = self.clock.now()
-        if self._status is not None and self._status.mode is mode:
-            return CommandResult(True, 0)
-        with self._lock:
-            self._pending_mode = (mode, t0 + max(timeout_s, self.cfg.mode_confirm_timeout_s) + 1.0)
+        t0 = self._clock.now()
+        st = tel.status
+        if st is not None and st.mode is mode:
+            return CommandResult(True, ACCEPTED)
+        with tel.lock:
+            self._pending_mode.expect(mode, t0 + max(timeout_s, self._cfg.mode_confirm_timeout_s)
+                                      + 1.0)
         if mode is FlightMode.OFFBOARD:
-            if self._last_target_s is None:
+            if not self._offboard.streaming:
                 return CommandResult(False, None, ("offboard needs the setpoint stream first: send "
                                                    "attitude targets before set_mode(OFFBOARD)",))
             try:
-                self.offboard.start()
+                self._offboard.start()
             except Exception as exc:  # OffboardError
                 return CommandResult(False, int(getattr(exc, "result", -1)),
                                      self._reasons(t0) or (f"offboard start: {exc}",))
-            self._offboard_active = True
-            self._last_target_s = self.clock.now()
         else:
             main, sub = PX4_MODES[mode]
-            res = self._command_long(176, [MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, int(main), int(sub)],
+            res = self._command_long(mav.MAV_CMD_DO_SET_MODE,
+                                     [mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, int(main), int(sub)],
                                      timeout_s)
-            if res != 0:
+            if res != ACCEPTED:
                 return CommandResult(False, res, self._reasons(t0) or
                                      (f"mode {mode.value}: result {res}",))
-        deadline = self.clock.now() + self.cfg.mode_confirm_timeout_s
-        while self.clock.now() < deadline:
-            if self._status is not None and self._status.mode is mode:
-                return CommandResult(True, 0)
-            if mode is FlightMode.OFFBOARD:  # MAVSDK keeps the stream: no watchdog stop meanwhile
-                self._last_target_s = self.clock.now()
-            self.clock.sleep(0.02)
-        return CommandResult(False, 0, (f"mode {mode.value} not shown by the HEARTBEAT",))
+        deadline = self._clock.now() + self._cfg.mode_confirm_timeout_s
+        while self._clock.now() < deadline:
+            st = tel.status
+            if st is not None and st.mode is mode:
+                return CommandResult(True, ACCEPTED)
+            if mode is FlightMode.OFFBOARD:
+                self._offboard.keep_alive()
+            self._clock.sleep(0.02)
+        return CommandResult(False, ACCEPTED, (f"mode {mode.value} not shown by the HEARTBEAT",))
 
     def takeoff(self, height_m: float, timeout_s: float = 5.0) -> CommandResult:
-        self._need()
-        t0 = self.clock.now()
+        self._tel.ensure_alive()
+        t0 = self._clock.now()
         try:
-            self.action.set_takeoff_altitude(float(height_m))
-            self.action.takeoff()
+            self._action.set_takeoff_altitude(float(height_m))
+            self._action.takeoff()
         except Exception as exc:  # ActionError
             return CommandResult(False, int(getattr(exc, "result", -1)),
                                  self._reasons(t0) or (f"take-off: {exc}",))
-        return CommandResult(True, 0)
+        return CommandResult(True, ACCEPTED)

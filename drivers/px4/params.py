@@ -1,66 +1,65 @@
-"""The PX4 driver's parameters (MAVSDK's param plugin, float or int by what PX4 answers) and the
-pre-flight check of the offboard path.
-
-A mixin of :class:`drivers.px4.link.Px4Link` (its configuration and MAVSDK system), kept apart so
-that each module stays one concept.
-"""
+"""The PX4 driver's parameters (``link.params``): MAVSDK's param plugin, float or int by what PX4
+answers, and the pre-flight check of the offboard path. Owns which parameters are integers."""
 
 from __future__ import annotations
 
 import math
-from typing import Any
+from collections.abc import Callable
+from typing import TYPE_CHECKING
 
+from groundstation.config.link import LinkConfig
 from groundstation.ports import AttitudeControlSetup, CommandRejected
+
+if TYPE_CHECKING:
+    from mavsdk.plugins.param.param import Param
 
 
 class Px4Params:
-    """``get_param`` / ``set_param`` (read back after writing) and ``prepare_attitude_control``."""
+    """``get`` / ``set`` (read back after writing) and ``prepare_attitude_control``;
+    ``ensure_alive`` raises ``LinkLost`` when the autopilot stopped answering."""
 
-    # state provided by Px4Link
-    cfg: Any
-    param: Any
-    _int_params: set[str]
+    def __init__(self, param: Param, cfg: LinkConfig, *, ensure_alive: Callable[[], None]):
+        self._param = param
+        self._cfg = cfg
+        self._ensure_alive = ensure_alive
+        self._int_params: set[str] = set()
 
-    def _need(self) -> None: ...
-
-    # --- parameters ---------------------------------------------------------------------------
-
-    def get_param(self, name: str, timeout_s: float = 3.0) -> float:
-        self._need()
+    def get(self, name: str, timeout_s: float = 3.0) -> float:
+        self._ensure_alive()
         from mavsdk.plugins.param.param import ParamError
 
         try:
             if name not in self._int_params:
-                return float(self.param.get_param_float(name))
+                return float(self._param.get_param_float(name))
         except ParamError as exc:
             if "WRONG_TYPE" not in repr(exc.result):
                 raise CommandRejected(f"{name}: {exc.result!r}") from None
         try:
-            v = float(self.param.get_param_int(name))
+            v = float(self._param.get_param_int(name))
         except ParamError as exc:
             raise CommandRejected(f"{name}: {exc.result!r}") from None
         self._int_params.add(name)
         return v
 
-    def set_param(self, name: str, value: float, timeout_s: float = 3.0) -> float:
-        self._need()
+    def set(self, name: str, value: float, timeout_s: float = 3.0) -> float:
+        self._ensure_alive()
         from mavsdk.plugins.param.param import ParamError
 
         if not math.isfinite(value):
             raise CommandRejected(f"{name}: refusing to send a non-finite value {value!r}")
-        self.get_param(name, timeout_s)
+        self.get(name, timeout_s)
         try:
             if name in self._int_params:
-                self.param.set_param_int(name, int(round(value)))
+                self._param.set_param_int(name, int(round(value)))
             else:
-                self.param.set_param_float(name, float(value))
+                self._param.set_param_float(name, float(value))
         except ParamError as exc:
             raise CommandRejected(f"{name} = {value}: {exc.result!r}") from None
-        return self.get_param(name, timeout_s)
+        return self.get(name, timeout_s)
 
     def prepare_attitude_control(self, timeout_s: float = 10.0) -> AttitudeControlSetup:
-        cfg = self.cfg
-        vals = {n: self.get_param(n, timeout_s) for n in
+        cfg = self._cfg
+        vals = {n: self.get(n, timeout_s) for n in
                 ("MPC_THR_HOVER", "COM_OF_LOSS_T", "COM_OBL_RC_ACT", "NAV_DLL_ACT")}
         loss = vals["COM_OF_LOSS_T"]
         ok = cfg.guid_timeout_lo_s <= loss <= cfg.guid_timeout_hi_s

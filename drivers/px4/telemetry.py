@@ -1,164 +1,238 @@
-"""The PX4 driver's telemetry: MAVSDK subscription callbacks turned into the core's samples.
+"""The PX4 driver's telemetry: MAVSDK subscription callbacks turned into the core's samples, the
+HEARTBEAT status, clock sync and liveness.
 
-A mixin of :class:`drivers.px4.link.Px4Link`: the callbacks run on MAVSDK's thread and use the
-link's state (its lock, sample queue, clock sync, rate meter, counters), set up in ``Px4Link``.
+Owns the sample queue, the clock sync, the rate meter, the counters and the recent STATUSTEXT; the
+callbacks run on MAVSDK's thread under :attr:`Px4Telemetry.lock`. A mode or arming change it sees is
+marked ``commanded`` when it claims the expectation the commands part set (``PendingChange``); a
+mode change is also told to ``on_mode_change`` (the offboard watchdog).
 """
 
 from __future__ import annotations
 
 import logging
-from typing import Any
+import threading
+from collections import deque
+from collections.abc import Callable
+from typing import TYPE_CHECKING, Any
 
-from drivers.mavlink.modes import MAV_MODE_FLAG_SAFETY_ARMED, px4_mode
+from drivers.clocksync import ClockSync
+from drivers.mavlink.codec import mav
+from drivers.mavlink.modes import px4_mode
+from drivers.pending import PendingChange
 from drivers.px4 import convert
-from groundstation.core.types import FlightMode, VehicleStatus
-from groundstation.ports import LinkEvent, LinkEventKind
+from drivers.rates import RateMeter
+from groundstation.config.link import LinkConfig
+from groundstation.core.types import FlightMode, StatusText, VehicleStatus
+from groundstation.ports import Clock, LinkEvent, LinkEventKind, LinkLost, LinkSample
+
+if TYPE_CHECKING:
+    from mavsdk.plugins.mavlink_direct.mavlink_direct import MavlinkDirect
+    from mavsdk.plugins.telemetry.telemetry import Telemetry
 
 log = logging.getLogger("drivers.px4.link")
 
+Callback = Callable[[Any, float], None]
+"""``callback(mavsdk_value, t_recv_s)``"""
+
 
 class Px4Telemetry:
-    """Subscriptions and their callbacks (see the module docstring)."""
+    """Subscriptions, their callbacks and the state they feed (see the module docstring)."""
 
-    # state provided by Px4Link
-    clock: Any
-    telemetry: Any
-    direct: Any
-    _lock: Any
-    _samples: Any
-    _sync: Any
-    _meter: Any
-    _counters: Any
-    _texts: Any
-    _identity: Any
-    _status: Any
-    _pending_mode: Any
-    _pending_arm: Any
+    def __init__(self, clock: Clock, cfg: LinkConfig, *, pending_mode: PendingChange[FlightMode],
+                 pending_arm: PendingChange[bool],
+                 on_mode_change: Callable[[FlightMode], None]):
+        self._clock = clock
+        self._cfg = cfg
+        self._pending_mode = pending_mode
+        self._pending_arm = pending_arm
+        self._on_mode_change = on_mode_change
+        self.lock = threading.RLock()
+        self.samples: deque[LinkSample] = deque(maxlen=100000)
+        self.sync = ClockSync(cfg.timesync_window, cfg.reboot_backjump_s)
+        self.meter = RateMeter(cfg.rate_window_s)
+        self.counters = {"nonfinite": 0, "out_of_order": 0, "callback_errors": 0,
+                         "foreign_system": 0, "statustext": 0}
+        self.received = 0
+        self.last_rx_s: float | None = None
+        self.last_hb_s: float | None = None
+        self.connected = False
+        self._status: VehicleStatus | None = None
+        self._texts: deque[StatusText] = deque(maxlen=64)
+        self._rates: Any = None
+        """the latest MAVSDK AngularVelocityBody (paired with the next quaternion)"""
+        self._system_id: int | None = None
+        self._next_ts_s = 0.0
+        self._ts_burst = 5
+
+    @property
+    def status(self) -> VehicleStatus | None:
+        return self._status
 
     # --- subscriptions (MAVSDK callback thread) -----------------------------------------------
 
-    def _guard(self, fn: Any) -> Any:
+    def subscribe(self, telemetry: Telemetry, direct: MavlinkDirect, system_id: int) -> None:
+        """Subscribe to the streams of the autopilot ``system_id`` (now connected)."""
+        self._system_id = system_id
+        g = self._guard
+        telemetry.subscribe_attitude_angular_velocity_body(g(self._on_rates))
+        telemetry.subscribe_attitude_quaternion(g(self._on_quaternion))
+        telemetry.subscribe_imu(g(self._on_imu))
+        telemetry.subscribe_velocity_ned(g(self._on_velocity))
+        telemetry.subscribe_position_velocity_ned(g(self._on_posvel))
+        telemetry.subscribe_battery(g(self._on_battery))
+        telemetry.subscribe_status_text(g(self._on_text))
+        direct.subscribe_message("HEARTBEAT", g(self._on_heartbeat))
+        direct.subscribe_message("TIMESYNC", g(self._on_timesync))
+        with self.lock:
+            self.last_rx_s = self._clock.now()
+            self.connected = True
+
+    def _guard(self, fn: Callback) -> Callable[..., None]:
         def cb(data: Any, user_data: Any = None) -> None:
-            t = self.clock.now()
+            t = self._clock.now()
             try:
-                with self._lock:
-                    self._last_rx_s = t
-                    self._received += 1
-                    if not self._connected:
-                        self._connected = True
-                        self._samples.append(LinkEvent(t, LinkEventKind.LINK_RESTORED))
+                with self.lock:
+                    self.last_rx_s = t
+                    self.received += 1
+                    if not self.connected:
+                        self.connected = True
+                        self.samples.append(LinkEvent(t, LinkEventKind.LINK_RESTORED))
                     fn(data, t)
             except ValueError:
-                self._counters["nonfinite"] += 1
+                self.counters["nonfinite"] += 1
             except Exception:  # a callback must never raise into MAVSDK
-                self._counters["callback_errors"] += 1
+                self.counters["callback_errors"] += 1
                 log.exception("MAVSDK callback failed")
         return cb
-
-    def _subscribe(self) -> None:
-        tel = self.telemetry
-        tel.subscribe_attitude_angular_velocity_body(self._guard(self._on_rates))
-        tel.subscribe_attitude_quaternion(self._guard(self._on_quaternion))
-        tel.subscribe_imu(self._guard(self._on_imu))
-        tel.subscribe_velocity_ned(self._guard(self._on_velocity))
-        tel.subscribe_position_velocity_ned(self._guard(self._on_posvel))
-        tel.subscribe_battery(self._guard(self._on_battery))
-        tel.subscribe_status_text(self._guard(self._on_text))
-        self.direct.subscribe_message("HEARTBEAT", self._guard(self._on_heartbeat))
-        self.direct.subscribe_message("TIMESYNC", self._guard(self._on_timesync))
 
     def _stamp(self, stream: str, t_us: int, t: float) -> float | None:
         if not t_us:
             return t
-        before = self._sync.reboots
-        out = self._sync.stamp(stream, t_us * 1e-6, t)
-        if self._sync.reboots != before:
-            self._samples.append(LinkEvent(t, LinkEventKind.VEHICLE_REBOOT,
-                                           "vehicle time went backwards"))
+        before = self.sync.reboots
+        out = self.sync.stamp(stream, t_us * 1e-6, t)
+        if self.sync.reboots != before:
+            self.samples.append(LinkEvent(t, LinkEventKind.VEHICLE_REBOOT,
+                                          "vehicle time went backwards"))
             self._ts_burst = 5
-            out = self._sync.stamp(stream, t_us * 1e-6, t)
+            out = self.sync.stamp(stream, t_us * 1e-6, t)
         if out is None:
-            self._counters["out_of_order"] += 1
+            self.counters["out_of_order"] += 1
         return out
 
     def _on_rates(self, r: Any, t: float) -> None:
         self._rates = r
 
     def _on_quaternion(self, q: Any, t: float) -> None:
-        self._meter.tick("ATTITUDE_QUATERNION", t)
+        self.meter.tick("ATTITUDE_QUATERNION", t)
         t_meas = self._stamp("attitude", int(q.timestamp_us), t)
         if t_meas is not None:
-            self._samples.append(convert.attitude(q, self._rates, t_meas, t))
+            self.samples.append(convert.attitude(q, self._rates, t_meas, t))
 
     def _on_imu(self, m: Any, t: float) -> None:
-        self._meter.tick("HIGHRES_IMU", t)
+        self.meter.tick("HIGHRES_IMU", t)
         t_meas = self._stamp("imu", int(m.timestamp_us), t)
         if t_meas is not None:
-            self._samples.append(convert.imu(m, t_meas, t))
+            self.samples.append(convert.imu(m, t_meas, t))
 
     def _untimed(self, t: float) -> float:
-        rtt = self._sync.rtt_s
+        rtt = self.sync.rtt_s
         return t - 0.5 * rtt if rtt is not None else t
 
     def _on_velocity(self, v: Any, t: float) -> None:
-        self._meter.tick("GLOBAL_POSITION_INT", t)
-        self._samples.append(convert.velocity(v, self._untimed(t), t))
+        self.meter.tick("GLOBAL_POSITION_INT", t)
+        self.samples.append(convert.velocity(v, self._untimed(t), t))
 
     def _on_posvel(self, pv: Any, t: float) -> None:
-        self._meter.tick("LOCAL_POSITION_NED", t)
+        self.meter.tick("LOCAL_POSITION_NED", t)
         tm = self._untimed(t)
-        self._samples.append(convert.position(pv.position, tm, t))
-        self._samples.append(convert.velocity(pv.velocity, tm, t))
+        self.samples.append(convert.position(pv.position, tm, t))
+        self.samples.append(convert.velocity(pv.velocity, tm, t))
 
     def _on_battery(self, b: Any, t: float) -> None:
-        self._meter.tick("BATTERY_STATUS", t)
-        self._samples.append(convert.battery(b, t))
+        self.meter.tick("BATTERY_STATUS", t)
+        self.samples.append(convert.battery(b, t))
 
     def _on_text(self, s: Any, t: float) -> None:
         st = convert.status_text(s, t)
-        self._counters["statustext"] += 1
+        self.counters["statustext"] += 1
         self._texts.append(st)
-        self._samples.append(st)
+        self.samples.append(st)
 
     def _on_heartbeat(self, msg: Any, t: float) -> None:
-        if self._identity is not None and msg.system_id != self._identity.system_id:
-            self._counters["foreign_system"] += 1
+        if self._system_id is not None and msg.system_id != self._system_id:
+            self.counters["foreign_system"] += 1
             return
         if msg.component_id != 1:
             return
         f = convert.fields(msg)
         custom, base = int(f.get("custom_mode", 0)), int(f.get("base_mode", 0))
-        self._meter.tick("HEARTBEAT", t)
-        self._last_hb_s = t
+        self.meter.tick("HEARTBEAT", t)
+        self.last_hb_s = t
         mode = px4_mode(custom)
-        armed = bool(base & MAV_MODE_FLAG_SAFETY_ARMED)
+        armed = bool(base & mav.MAV_MODE_FLAG_SAFETY_ARMED)
         st = VehicleStatus(t, mode, armed, custom, int(f.get("system_status", 0)))
         prev, self._status = self._status, st
-        self._samples.append(st)
+        self.samples.append(st)
         if prev is None:
             return
         if prev.custom_mode != custom:
-            pm = self._pending_mode
-            commanded = pm is not None and pm[0] is mode and t <= pm[1]
-            if commanded:
-                self._pending_mode = None
-            if mode is not FlightMode.OFFBOARD:
-                self._offboard_active = False
-            self._samples.append(LinkEvent(t, LinkEventKind.MODE_CHANGED,
-                                           f"{prev.mode.value} -> {mode.value}", mode, prev.mode,
-                                           commanded))
+            commanded = self._pending_mode.claim(mode, t)
+            self._on_mode_change(mode)
+            self.samples.append(LinkEvent(t, LinkEventKind.MODE_CHANGED,
+                                          f"{prev.mode.value} -> {mode.value}", mode, prev.mode,
+                                          commanded))
         if prev.armed != armed:
-            pa = self._pending_arm
-            commanded = pa is not None and pa[0] == armed and t <= pa[1]
+            commanded = self._pending_arm.matches(armed, t)
             kind = LinkEventKind.ARMED if armed else LinkEventKind.DISARMED
-            self._samples.append(LinkEvent(t, kind, "", mode, None, commanded))
+            self.samples.append(LinkEvent(t, kind, "", mode, None, commanded))
 
     def _on_timesync(self, msg: Any, t: float) -> None:
         f = convert.fields(msg)
         tc1, ts1 = int(f.get("tc1", 0)), int(f.get("ts1", 0))
         if tc1 != 0:
-            before = self._sync.reboots
-            self._sync.on_reply(tc1, ts1, t)
-            if self._sync.reboots != before:
-                self._samples.append(LinkEvent(t, LinkEventKind.VEHICLE_REBOOT,
-                                               "vehicle clock jumped"))
+            before = self.sync.reboots
+            self.sync.on_reply(tc1, ts1, t)
+            if self.sync.reboots != before:
+                self.samples.append(LinkEvent(t, LinkEventKind.VEHICLE_REBOOT,
+                                              "vehicle clock jumped"))
+
+    # --- the link's side (any thread) ---------------------------------------------------------
+
+    def drain(self) -> list[LinkSample]:
+        out: list[LinkSample] = []
+        pop = self.samples.popleft
+        try:
+            while True:
+                out.append(pop())
+        except IndexError:
+            pass
+        return out
+
+    def texts_since(self, t: float) -> list[StatusText]:
+        """STATUSTEXT received at or after ground time ``t``."""
+        with self.lock:
+            return [s for s in self._texts if s.t_recv_s >= t]
+
+    def ensure_alive(self) -> None:
+        if not self.connected:
+            raise LinkLost("the autopilot is not answering (link lost)")
+
+    def timesync_due(self, now: float) -> int | None:
+        """``ts1`` (ns) of the TIMESYNC request to send now, None when none is due (a burst of
+        fast requests after connecting or a reboot, then every ``timesync_period_s``)."""
+        if now < self._next_ts_s or not self.connected:
+            return None
+        period = 0.1 if self._ts_burst > 0 else self._cfg.timesync_period_s
+        self._ts_burst = max(0, self._ts_burst - 1)
+        self._next_ts_s = now + period
+        return self.sync.request(now)
+
+    def check_link(self, now: float) -> None:
+        """LINK_LOST once nothing arrived for ``link_timeout_s``."""
+        with self.lock:
+            if self.connected and self.last_rx_s is not None \
+                    and now - self.last_rx_s > self._cfg.link_timeout_s:
+                self.connected = False
+                self.samples.append(LinkEvent(now, LinkEventKind.LINK_LOST,
+                                              f"nothing from the autopilot for "
+                                              f"{now - self.last_rx_s:.1f} s"))

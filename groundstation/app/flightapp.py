@@ -83,8 +83,6 @@ class FlightApp:
 
     def connect(self, timeout_s: float = 15.0) -> None:
         """Connect the link, request the streams, read and set the parameters, start the video."""
-        if self.recorder is not None:
-            self.link.set_message_tap(self.recorder.mavlink)
         ident = self.link.connect(timeout_s)
         self.connected = True
         log.info("connected to %s", ident)
@@ -120,6 +118,8 @@ class FlightApp:
                 log.exception("error while stopping")
         if self.recorder is not None:
             self._log_new_events(self.clock.now())
+            for m in self.link.take_messages():
+                self.recorder.mavlink(m.outgoing, m.t_s, m.raw)
             self.recorder.close()
 
     # --- operator requests ------------------------------------------------------------------------
@@ -166,6 +166,9 @@ class FlightApp:
         """One iteration; ``frame`` is the newest video frame or None."""
         t_start = time.perf_counter()
         t = self.clock.now()
+        for m in self.link.take_messages():
+            if self.recorder is not None:
+                self.recorder.mavlink(m.outgoing, m.t_s, m.raw)
         with self._lock:
             self._drain_results(t)
             for s in self._safe_poll():
@@ -261,13 +264,13 @@ class FlightApp:
     def _execute(self, a: Action) -> CommandResult:
         try:
             if a.kind is ActionKind.SET_MODE and a.mode is not None:
-                return self.link.set_mode(a.mode)
+                return self.link.commands.set_mode(a.mode)
             if a.kind is ActionKind.ARM:
-                return self.link.arm()
+                return self.link.commands.arm()
             if a.kind is ActionKind.DISARM:
-                return self.link.disarm(force=a.force)
+                return self.link.commands.disarm(force=a.force)
             if a.kind is ActionKind.TAKEOFF:
-                return self.link.takeoff(a.value)
+                return self.link.commands.takeoff(a.value)
         except LinkError as exc:
             reasons = getattr(exc, "reasons", ()) or (str(exc),)
             return CommandResult(False, getattr(exc, "result", None), tuple(reasons))

@@ -62,7 +62,7 @@ class PreflightReport:
 
 def _param(link: VehicleLink, name: str) -> float | None:
     try:
-        return float(link.get_param(name))
+        return float(link.params.get(name))
     except (LinkError, TimeoutError, KeyError, ValueError) as exc:
         log.warning("parameter %s: %s", name, exc)
         return None
@@ -74,7 +74,7 @@ def run_parameter_checks(link: VehicleLink, ident: VehicleIdentity, cfg: Config)
     GCS failsafe), plus the tilt limit."""
     checks: list[Check] = []
     try:
-        setup = link.prepare_attitude_control()
+        setup = link.params.prepare_attitude_control()
     except LinkError as exc:
         return PreflightReport(checks=(Check("vehicle parameters", False, f"could not be set up: {exc}"),),
                                hover_throttle=cfg.vehicle.hover_throttle or 0.4)

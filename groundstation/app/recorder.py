@@ -67,7 +67,7 @@ class FlightRecorder:
             self.dropped += 1
 
     def mavlink(self, outgoing: bool, t_s: float, raw: bytes) -> None:
-        """A MessageTap for the vehicle link."""
+        """One whole MAVLink message of the vehicle link (``VehicleLink.take_messages``)."""
         self._put(("tlog", t_s, bytes(raw)))
 
     def signal(self, kind: str, t_s: float, /, **fields: Any) -> None:

@@ -78,15 +78,15 @@ class LockRig:
     def ready_to_fly(self) -> None:
         """GUIDED_NOGPS, thrust set-up, wait for the estimator, arm, spool up."""
         link = self.link
-        assert link.set_mode(__import__("groundstation.core.types", fromlist=["x"]).FlightMode
+        assert link.commands.set_mode(__import__("groundstation.core.types", fromlist=["x"]).FlightMode
                              .GUIDED_NOGPS).accepted
-        setup = link.prepare_attitude_control()
+        setup = link.params.prepare_attitude_control()
         assert setup.thrust_is_thrust
         link.set_hover_throttle(self.world.hover_throttle, self.world.hover_thrust_n)
         wait = self.cfg.sim.autopilot.estimator_ready_s - self.emu.time_boot_s + 0.05
         if wait > 0:
             self.idle(wait)
-        assert link.arm().accepted
+        assert link.commands.arm().accepted
         self.fly(self.cfg.sim.autopilot.spool_up_s + 0.1, lambda: 0.2 * self.world.hover_thrust_n)
 
 

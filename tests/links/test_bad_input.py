@@ -129,7 +129,7 @@ def test_threaded_driver_over_tcp_one_reader_thread():
         link.connect(5.0)
         readers = [t for t in threading.enumerate() if t.name == "mavlink-reader"]
         assert len(readers) == 1
-        assert link.set_param("GUID_OPTIONS", 8) == 8.0
+        assert link.params.set("GUID_OPTIONS", 8) == 8.0
         assert all(link.request_rates({"ATTITUDE": 25.0}).values())
         time.sleep(1.5)
         got = [s for s in link.poll() if isinstance(s, AttitudeSample)]
@@ -156,7 +156,7 @@ def test_vehicle_pushing_to_a_listening_ground_station_udpin():
     try:
         ident = link.connect(5.0)
         assert ident.system_id == 1
-        assert link.get_param("MOT_THST_HOVER") == pytest.approx(0.39, abs=1e-6)
+        assert link.params.get("MOT_THST_HOVER") == pytest.approx(0.39, abs=1e-6)
         time.sleep(0.5)
         assert any(isinstance(s, VehicleStatus) for s in link.poll())
         assert math.isfinite(link.health().heartbeat_age_s)

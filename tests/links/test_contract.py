@@ -72,34 +72,34 @@ def test_clock_offset_within_2ms_on_loopback(rig: Rig):
 def test_parameter_round_trip(rig: Rig):
     link = rig.link
     if rig.kind == "ardupilot":
-        assert link.set_param("GUID_TIMEOUT", 1.0) == pytest.approx(1.0)
-        assert link.get_param("GUID_TIMEOUT") == pytest.approx(1.0)
-        assert link.set_param("DISARM_DELAY", 12) == 12.0
-        assert link.get_param("MOT_THST_HOVER") == pytest.approx(0.39, abs=1e-6)
+        assert link.params.set("GUID_TIMEOUT", 1.0) == pytest.approx(1.0)
+        assert link.params.get("GUID_TIMEOUT") == pytest.approx(1.0)
+        assert link.params.set("DISARM_DELAY", 12) == 12.0
+        assert link.params.get("MOT_THST_HOVER") == pytest.approx(0.39, abs=1e-6)
     else:
-        assert link.set_param("COM_OF_LOSS_T", 1.0) == pytest.approx(1.0)
-        assert link.set_param("COM_OBL_RC_ACT", 1) == 1.0
-        assert link.get_param("MPC_THR_HOVER") == pytest.approx(0.39, abs=1e-6)
+        assert link.params.set("COM_OF_LOSS_T", 1.0) == pytest.approx(1.0)
+        assert link.params.set("COM_OBL_RC_ACT", 1) == 1.0
+        assert link.params.get("MPC_THR_HOVER") == pytest.approx(0.39, abs=1e-6)
     with pytest.raises(CommandRejected):
-        link.get_param("NO_SUCH_PARAM", timeout_s=1.5)
-    setup = link.prepare_attitude_control()
+        link.params.get("NO_SUCH_PARAM", timeout_s=1.5)
+    setup = link.params.prepare_attitude_control()
     assert setup.thrust_is_thrust and not setup.angle_boost and setup.target_timeout_ok
     assert setup.hover_throttle_param == pytest.approx(0.39, abs=1e-6)
     if rig.kind == "ardupilot":
-        assert int(link.get_param("GUID_OPTIONS")) & 8 and link.get_param("ATC_ANGLE_BOOST") == 0
+        assert int(link.params.get("GUID_OPTIONS")) & 8 and link.params.get("ATC_ANGLE_BOOST") == 0
 
 
 def test_arming_refused_with_reason_then_accepted(rig: Rig):
     assert not rig.emu.estimator_ready, "rig set-up slower than the estimator start (machine load)"
     if rig.kind == "ardupilot":
-        assert rig.link.set_mode(FlightMode.GUIDED_NOGPS).accepted
+        assert rig.link.commands.set_mode(FlightMode.GUIDED_NOGPS).accepted
         assert rig.link.status.mode is FlightMode.GUIDED_NOGPS
-    res = rig.link.arm()
+    res = rig.link.commands.arm()
     assert not res.accepted and res.reasons
     assert any("EKF3" in r or "ekf2" in r for r in res.reasons), res.reasons
     assert not rig.link.status.armed
     assert rig.wait(lambda: rig.emu.estimator_ready, ESTIMATOR_READY_S + 2.0, 0.1)
-    res = rig.link.arm()
+    res = rig.link.commands.arm()
     assert res.accepted, res
     assert rig.link.status.armed
     rig.poll()
@@ -111,7 +111,7 @@ def test_hover_thrust_holds_height(rig: Rig):
     rig.link.set_hover_throttle(rig.world.hover_throttle, mg)  # the TRUE hover, for this test
     rig.fly(0.3, lambda: 0.2 * mg)
     if rig.kind == "px4":
-        res = rig.link.set_mode(FlightMode.OFFBOARD)
+        res = rig.link.commands.set_mode(FlightMode.OFFBOARD)
         assert res.accepted, res
     rig.fly(rig.cfg.sim.autopilot.spool_up_s, lambda: 0.2 * mg)  # ArduPilot: motors spooling
     rig.settle_at(2.0)
@@ -149,7 +149,7 @@ def test_pilot_takeover_reported_within_one_heartbeat(rig: Rig):
     mg = rig.world.hover_thrust_n
     rig.fly(1.0, lambda: mg)
     if rig.kind == "px4":
-        assert rig.link.set_mode(FlightMode.OFFBOARD).accepted
+        assert rig.link.commands.set_mode(FlightMode.OFFBOARD).accepted
     rig.fly(1.0, lambda: mg)
     n = len(rig.events)
     with rig.runner.lock:
@@ -180,4 +180,4 @@ def test_link_loss_reported_within_2s(rig: Rig):
     assert time.monotonic() - t_stop <= 2.0
     assert any(e.kind is LinkEventKind.LINK_LOST for e in rig.events[n:] + rig.poll())
     with pytest.raises(LinkLost):
-        rig.link.arm(timeout_s=1.0)
+        rig.link.commands.arm(timeout_s=1.0)

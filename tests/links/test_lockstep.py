@@ -46,17 +46,17 @@ def test_connect_rates_and_clock_in_lockstep():
 def test_arm_refused_then_accepted_and_mode_confirmed():
     r = make_lockrig(("sim.autopilot.estimator_ready_s=5",))
     r.link.connect()
-    res = r.link.arm()
+    res = r.link.commands.arm()
     assert not res.accepted and res.result == mav.MAV_RESULT_FAILED
     assert "Arm: AHRS: EKF3 still initialising" in res.reasons
-    assert r.link.set_mode(FlightMode.GUIDED_NOGPS).accepted
+    assert r.link.commands.set_mode(FlightMode.GUIDED_NOGPS).accepted
     assert r.link.status.mode is FlightMode.GUIDED_NOGPS
-    assert not r.link.set_mode(FlightMode.HOLD).accepted  # not an ArduPilot mode
+    assert not r.link.commands.set_mode(FlightMode.HOLD).accepted  # not an ArduPilot mode
     r.idle(5.0)
-    assert r.link.arm().accepted and r.link.status.armed
+    assert r.link.commands.arm().accepted and r.link.status.armed
     r.poll()
     assert [e.commanded for e in r.events if e.kind is LinkEventKind.MODE_CHANGED] == [True]
-    assert r.link.disarm().accepted and not r.link.status.armed
+    assert r.link.commands.disarm().accepted and not r.link.status.armed
 
 
 def test_hover_target_timeout_and_scripted_pilot_takeover():
@@ -89,7 +89,7 @@ def test_angle_boost_compensated_when_left_on():
     r = make_lockrig(("link.disable_angle_boost=false",))
     r.link.connect()
     r.ready_to_fly()
-    setup = r.link.prepare_attitude_control()
+    setup = r.link.params.prepare_attitude_control()
     assert setup.angle_boost and setup.angle_boost_compensated
     r.settle_at(5.0)
     from groundstation.core.frames import euler_to_quat
@@ -151,16 +151,16 @@ def test_imu_fallback_and_low_rate_reported():
 def test_parameters_and_refusals_in_lockstep():
     r = make_lockrig()
     r.link.connect()
-    assert r.link.set_param("GUID_OPTIONS", 8) == 8.0
-    assert r.link.set_param("DISARM_DELAY", 300) == 127.0  # int8 clamp, confirmed value returned
-    assert r.link.set_param("FORMAT_VERSION", 3) == 120.0  # read-only: unchanged
+    assert r.link.params.set("GUID_OPTIONS", 8) == 8.0
+    assert r.link.params.set("DISARM_DELAY", 300) == 127.0  # int8 clamp, confirmed value returned
+    assert r.link.params.set("FORMAT_VERSION", 3) == 120.0  # read-only: unchanged
     with pytest.raises(CommandRejected):
-        r.link.get_param("NOPE", timeout_s=1.0)
+        r.link.params.get("NOPE", timeout_s=1.0)
     with pytest.raises(CommandRejected):
-        r.link.set_param("GUID_TIMEOUT", float("nan"))
+        r.link.params.set("GUID_TIMEOUT", float("nan"))
     with pytest.raises(CommandRejected):  # no hover map yet
         r.target(5.0)
-    assert not r.link.takeoff(5.0).accepted  # NAV_TAKEOFF needs GUIDED and armed
+    assert not r.link.commands.takeoff(5.0).accepted  # NAV_TAKEOFF needs GUIDED and armed
 
 
 def _run(seed: int) -> np.ndarray:

@@ -180,7 +180,7 @@ def test_ardupilot_link_over_serial():
     link = ArduPilotLink(f"serial:{pty.slave_name}:115200", MonotonicClock(), cfg.link)
     try:
         assert link.connect(5.0).system_id == 1
-        assert link.get_param("GUID_TIMEOUT") == pytest.approx(3.0)
+        assert link.params.get("GUID_TIMEOUT") == pytest.approx(3.0)
     finally:
         link.close()
         runner.stop()
