@@ -134,6 +134,8 @@ class MavlinkSession:
     # --- raw messages (the flight log) --------------------------------------------------------
 
     def _keep(self, outgoing: bool, t: float, raw: bytes) -> None:
+        """Buffer one message for the flight log (outgoing: under the write lock, so in wire
+        order)."""
         with self._raw_lock:
             if len(self._raw) == self._raw.maxlen:
                 self.raw_dropped += 1
@@ -154,7 +156,7 @@ class MavlinkSession:
             t0 = time.perf_counter()
             self.transport.write(raw)
             write_s = time.perf_counter() - t0
-        self._keep(True, self.clock.now(), raw)
+            self._keep(True, self.clock.now(), raw)
         return write_s
 
     def encode_send(self, name: str, *args: Any) -> None:

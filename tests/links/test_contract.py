@@ -45,6 +45,15 @@ def test_identify(rig: Rig):
     assert rig.wait(lambda: rig.link.status is not None, 3.0)
 
 
+def test_raw_messages_for_the_flight_log(rig: Rig):
+    msgs = rig.link.take_messages()
+    if rig.kind == "ardupilot":  # both directions since connect(), nothing dropped yet
+        assert {m.outgoing for m in msgs} == {True, False}
+    else:  # MAVSDK hands out no raw bytes on a UDP connection
+        assert msgs == []
+    assert rig.link.health().counters["raw_dropped"] == 0
+
+
 def test_rates_within_ten_percent(rig: Rig):
     time.sleep(max(0.0, rig.t_rates_s + rig.cfg.link.rate_window_s + 1.0 - time.monotonic()))
     h = rig.link.health()
