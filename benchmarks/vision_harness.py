@@ -18,6 +18,7 @@ ROOT = Path(__file__).resolve().parents[1]
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
+from groundstation.core.control import GRAVITY_MPS2  # noqa: E402
 from groundstation.core.estimator import TerrainEstimate, TerrainEstimator  # noqa: E402
 from groundstation.core.frames import rot_to_quat, so3_exp  # noqa: E402
 from groundstation.core.frontend import FlowFrontEnd, FrontEndParams  # noqa: E402
@@ -26,8 +27,6 @@ from groundstation.core.measurement import FlowMeasurement  # noqa: E402
 from groundstation.core.terrain_filter import FilterParams  # noqa: E402
 from groundstation.core.types import AttitudeSample, ImuSample, VelocitySample  # noqa: E402
 from tests.vision.scenes import Motion, Scene  # noqa: E402
-
-G = 9.80665
 
 
 @dataclass(frozen=True)
@@ -74,7 +73,7 @@ def telemetry(motion: Motion, t0: float, t1: float, s: Sensors, rng: np.random.G
         R = motion.R(t) @ so3_exp(err)
         om = motion.omega(t)
         gy = om + rng.normal(0.0, s.gyro_sigma_rad_s, 3)
-        f = motion.R(t).T @ (motion.a(t) - np.array([0.0, 0.0, G])) + rng.normal(
+        f = motion.R(t).T @ (motion.a(t) - np.array([0.0, 0.0, GRAVITY_MPS2])) + rng.normal(
             0.0, s.accel_sigma_mps2, 3)
         ta = t + s.link_delay_s
         out.append((ta, 0, AttitudeSample(t, ta, rot_to_quat(R), om + rng.normal(

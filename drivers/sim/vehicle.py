@@ -27,11 +27,11 @@ from numpy.typing import ArrayLike, NDArray
 
 from drivers.sim.fastmath import quat_to_rot_fast, rot_to_quat_fast, so3_exp_fast
 from groundstation.config.sim import SimVehicleConfig
+from groundstation.core.control import GRAVITY_MPS2
 
 Arr = NDArray[np.float64]
 
 #: standard gravity (m/s²); the paper's g, +e3 in NED
-GRAVITY_MPS2 = 9.80665
 
 
 @dataclass(frozen=True, slots=True)

@@ -46,12 +46,13 @@ from drivers.sim.state import (
 )
 from drivers.sim.terrain import Terrain
 from drivers.sim.texture import TextureSpec, shared_texture
-from drivers.sim.vehicle import GRAVITY_MPS2, Vehicle
+from drivers.sim.vehicle import Vehicle
 from drivers.sim.wind import WindModel
 from groundstation.config import Config, from_dict
 from groundstation.config.root import CONFIG_DIR, read_toml
 from groundstation.config.sections import CameraConfig
 from groundstation.core.camera import CameraModel
+from groundstation.core.control import GRAVITY_MPS2
 from groundstation.core.frames import frame_from_normal_and_heading
 
 Arr = NDArray[np.float64]

@@ -31,6 +31,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from drivers.sim.vehicle import MotorLag
+from groundstation.core.control import GRAVITY_MPS2
 
 Arr = NDArray[np.float64]
 
@@ -40,7 +41,7 @@ QUAD_X: tuple[tuple[float, int], ...] = ((45.0, +1), (-135.0, +1), (-45.0, -1), 
 #: ISA troposphere
 _T0_K = 288.15
 _LAPSE_K_PER_M = 0.0065
-_DENSITY_EXP = 9.80665 / (_LAPSE_K_PER_M * 287.05287) - 1.0  # 4.2559
+_DENSITY_EXP = GRAVITY_MPS2 / (_LAPSE_K_PER_M * 287.05287) - 1.0  # 4.2559
 
 
 def isa_density_ratio(alt_amsl_m: float) -> float:

@@ -14,8 +14,8 @@ from drivers.sim.sensors import (
     PositionModel,
     VelocityModel,
 )
-from drivers.sim.vehicle import GRAVITY_MPS2
 from groundstation.config.sim import SensorsConfig
+from groundstation.core.control import GRAVITY_MPS2
 from groundstation.core.frames import quat_to_rot, so3_log
 
 CFG = SensorsConfig()

@@ -8,7 +8,6 @@ import numpy as np
 
 from drivers.sim.fastmath import quat_to_rot_fast, rot_to_quat_fast, so3_exp_fast
 from drivers.sim.vehicle import (
-    GRAVITY_MPS2,
     AttitudeController,
     MotorLag,
     RigidBody,
@@ -16,6 +15,7 @@ from drivers.sim.vehicle import (
     Vehicle,
 )
 from groundstation.config.sim import SimVehicleConfig
+from groundstation.core.control import GRAVITY_MPS2
 from groundstation.core.frames import (
     euler_to_rot,
     quat_to_euler,

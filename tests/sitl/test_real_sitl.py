@@ -19,6 +19,7 @@ import pytest
 from drivers.sitl.process import port_free
 from drivers.sitl.stack import SitlStack, SitlStackOptions
 from groundstation.config import load_scenario
+from groundstation.core.control import GRAVITY_MPS2
 
 BINARY = os.environ.get("ARDUPILOT_SITL", "")
 
@@ -108,7 +109,7 @@ def test_arm_take_off_hover_and_land_through_real_arducopter(tmp_path):
         assert min(hover) > 0.8 and max(hover) < 1.25, heights
         tr = st.truth()
         assert not tr.collided and not tr.on_ground
-        assert tr.thrust_n == pytest.approx(st.bridge.ready["mass_kg"] * 9.80665, rel=0.05)
+        assert tr.thrust_n == pytest.approx(st.bridge.ready["mass_kg"] * GRAVITY_MPS2, rel=0.05)
         tilt = math.degrees(2 * math.asin(min(1.0, math.hypot(tr.q_ned_frd[1], tr.q_ned_frd[2]))))
         assert tilt < 3.0
         gcs.command(176, 1, 9)  # LAND

@@ -17,6 +17,7 @@ import numpy as np
 from drivers.sim.render import Renderer, RenderOptions
 from drivers.sim.terrain import Segment, SegmentKind, Terrain
 from groundstation.core.camera import CameraModel, pinhole_from_fov
+from groundstation.core.control import GRAVITY_MPS2
 from groundstation.core.frames import euler_to_rot, rot_to_quat, unskew
 from groundstation.core.history import AttitudeHistory
 from groundstation.core.types import AttitudeSample, ImuSample, VelocitySample
@@ -123,7 +124,7 @@ def ramp_scene(slope_deg: float = 14.0, camera: CameraModel | None = None, noise
 
 def imu_samples(motion: Motion, t0: float, t1: float, rate_hz: float,
                 rng: np.random.Generator | None = None, gyro_sigma: float = 0.0,
-                accel_sigma: float = 0.0, g: float = 9.80665) -> list[ImuSample]:
+                accel_sigma: float = 0.0, g: float = GRAVITY_MPS2) -> list[ImuSample]:
     """IMU readings of the motion: specific force R^T (a - g e3), body rate."""
     out = []
     for t in np.arange(t0, t1, 1.0 / rate_hz):

@@ -15,14 +15,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from groundstation.core.control import GRAVITY_MPS2
 from groundstation.core.frames import euler_to_rot, rot_to_quat, skew
 from groundstation.core.measurement import FlowEstimator, FlowMeasurement, WindowFlow
 from groundstation.core.pointfit import window_gains
 from groundstation.core.terrain_filter import FilterParams
 from groundstation.core.types import AttitudeSample, ImuSample, VelocitySample
 from groundstation.core.window import cap_points
-
-G_MPS2 = 9.80665
 
 
 def eta_of(g: np.ndarray) -> np.ndarray:
@@ -157,7 +156,7 @@ def simulate(seed: int, duration_s: float = 8.0, imu_hz: float = 15.0, flow_hz: 
             a -= (a @ eta) * eta
             # hold the distance near d0: d'' = -k1 (d - d0) - k2 d'  with  d'' = -<eta, a>
             a += eta * (1.0 * (d - d0_m) - 1.5 * float(eta @ v))
-            f = R.T @ (a - np.array([0.0, 0.0, G_MPS2]))
+            f = R.T @ (a - np.array([0.0, 0.0, GRAVITY_MPS2]))
             att.append(AttitudeSample(float(t), float(t), rot_to_quat(R), np.zeros(3)))
             imu.append(ImuSample(float(t), float(t), np.zeros(3), f))
         if key in vel_set:

@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 from scipy.stats import chi2
 
+from groundstation.core.control import GRAVITY_MPS2
 from groundstation.core.estimator import TerrainEstimator
 from groundstation.core.frames import quat_to_rot
 from groundstation.core.terrain_filter import (
@@ -220,7 +221,7 @@ def test_a_new_plane_is_picked_up_after_persistent_rejections():
         t = 10.0 + i * 0.04
         d = 2.0 if t < 13.0 else 1.0
         est.add_attitude(AttitudeSample(t, t, np.array([1.0, 0, 0, 0]), np.zeros(3)))
-        est.add_imu(ImuSample(t, t, np.zeros(3), np.array([0, 0, -9.80665])))
+        est.add_imu(ImuSample(t, t, np.zeros(3), np.array([0, 0, -GRAVITY_MPS2])))
         est.add_velocity(VelocitySample(t, t, v))
         est.add_flow(flow_measurement(t + 0.01, v / d + rng.normal(0, 0.003, 3),
                                       0.003**2 * np.eye(3), gain))

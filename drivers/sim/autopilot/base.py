@@ -24,11 +24,11 @@ from drivers.sim.autopilot.flight import Demand, FlightCore
 from drivers.sim.autopilot.params import ParamTable, SetOutcome
 from drivers.transport import ByteTransport
 from groundstation.config import Config
+from groundstation.core.control import GRAVITY_MPS2
 from groundstation.core.frames import quat_to_euler
 
 log = logging.getLogger(__name__)
 
-G0 = 9.80665
 RESULT = mav  # MAV_RESULT_* constants live on the dialect module
 
 
@@ -43,7 +43,7 @@ def true_thrust_curve(world: Any, cfg: Config) -> tuple[float, float]:
         tmax = cfg.vehicle.thrust_max_n
     hover = getattr(world, "hover_throttle", None)
     if hover is None:
-        hover = float(mass) * G0 / float(tmax)
+        hover = float(mass) * GRAVITY_MPS2 / float(tmax)
     return float(tmax), float(hover)
 
 

@@ -15,9 +15,8 @@ import math
 
 import numpy as np
 
+from groundstation.core.control import GRAVITY_MPS2
 from groundstation.core.frames import euler_to_quat, quat_to_euler, quat_to_rot
-
-G = 9.80665
 
 
 def level_quat(yaw_rad: float) -> np.ndarray:
@@ -59,7 +58,7 @@ class VerticalController:
         self.h_target = h
         self.vz_target = vz_up
         # the integrator (an acceleration) makes the output equal the throttle flying now
-        self.integ = (throttle_now / max(hover_param, 1e-3) - 1.0) * G
+        self.integ = (throttle_now / max(hover_param, 1e-3) - 1.0) * GRAVITY_MPS2
         self.active = True
 
     def step_climb(self, dt: float, h: float, vz_up: float, climb_mps: float,
@@ -83,9 +82,9 @@ class VerticalController:
         v_cmd = self.vz_target + self.kp_pos * (self.h_target - h)
         e_v = v_cmd - vz_up
         self.integ += self.ki_vel * e_v * dt
-        self.integ = min(max(self.integ, -G), G)
+        self.integ = min(max(self.integ, -GRAVITY_MPS2), GRAVITY_MPS2)
         a_up = self.kp_vel * e_v + self.integ
-        return min(max(hover_param * (1.0 + a_up / G), 0.0), 1.0)
+        return min(max(hover_param * (1.0 + a_up / GRAVITY_MPS2), 0.0), 1.0)
 
 
 class HorizontalHold:
@@ -104,7 +103,7 @@ class HorizontalHold:
             a = self.kp * (self.target - p_ned[:2]) - self.kd * v_ned[:2]
         else:
             a = -self.kd * v_ned[:2]
-        lim = G * math.tan(self.lean_max)
+        lim = GRAVITY_MPS2 * math.tan(self.lean_max)
         n = float(np.linalg.norm(a))
         if n > lim:
             a = a * (lim / n)
@@ -112,8 +111,8 @@ class HorizontalHold:
         cy, sy = math.cos(yaw), math.sin(yaw)
         a_fwd = cy * a[0] + sy * a[1]
         a_right = -sy * a[0] + cy * a[1]
-        pitch = -math.atan2(a_fwd, G)
-        roll = math.atan2(a_right * math.cos(pitch), G)
+        pitch = -math.atan2(a_fwd, GRAVITY_MPS2)
+        roll = math.atan2(a_right * math.cos(pitch), GRAVITY_MPS2)
         return euler_to_quat(roll, pitch, yaw)
 
 

@@ -14,12 +14,12 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from drivers.mavlink.codec import mav
+from groundstation.core.control import GRAVITY_MPS2
 from groundstation.core.frames import quat_to_euler
 
 if TYPE_CHECKING:
     from drivers.sim.autopilot.base import EmulatorBase
 
-G0 = 9.80665
 EARTH_R = 6378137.0
 
 
@@ -60,14 +60,14 @@ def highres_imu(emu: EmulatorBase) -> Any:
 
 def scaled_imu(emu: EmulatorBase) -> Any:
     m = emu.world.imu()
-    f, g = m.accel_frd * 1000.0 / G0, m.gyro_frd * 1000.0
+    f, g = m.accel_frd * 1000.0 / GRAVITY_MPS2, m.gyro_frd * 1000.0
     return emu.ep.mav.scaled_imu_encode(_tb_ms(emu), _i16(f[0]), _i16(f[1]), _i16(f[2]),
                                         _i16(g[0]), _i16(g[1]), _i16(g[2]), 200, 0, 400, 2500)
 
 
 def raw_imu(emu: EmulatorBase) -> Any:
     m = emu.world.imu()
-    f, g = m.accel_frd * 1000.0 / G0, m.gyro_frd * 1000.0
+    f, g = m.accel_frd * 1000.0 / GRAVITY_MPS2, m.gyro_frd * 1000.0
     return emu.ep.mav.raw_imu_encode(_tb_us(emu), _i16(f[0]), _i16(f[1]), _i16(f[2]),
                                      _i16(g[0]), _i16(g[1]), _i16(g[2]), 200, 0, 400, 0, 2500)
 
