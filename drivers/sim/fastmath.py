@@ -14,13 +14,6 @@ from numpy.typing import NDArray
 Arr = NDArray[np.float64]
 
 
-def cross3(a: Arr, b: Arr) -> Arr:
-    """a x b for 3-vectors (np.cross is ~20x slower on single vectors)."""
-    a0, a1, a2 = float(a[0]), float(a[1]), float(a[2])
-    b0, b1, b2 = float(b[0]), float(b[1]), float(b[2])
-    return np.array([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0])
-
-
 def so3_exp_fast(r: Arr | tuple[float, float, float]) -> Arr:
     """Rodrigues' formula on floats (core.frames.so3_exp)."""
     x, y, z = float(r[0]), float(r[1]), float(r[2])

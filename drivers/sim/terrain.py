@@ -82,17 +82,6 @@ class Plane:
         return self.offset_m - float(self.normal_ned @ np.asarray(p_ned, dtype=float))
 
 
-def _unit(v: ArrayLike) -> Arr:
-    a = np.asarray(v, dtype=float)
-    return a / np.linalg.norm(a)
-
-
-def flat_plane(height_m: float = 0.0, z_ground_ned: float = 0.0) -> Plane:
-    """Unbounded horizontal ground at NED ``z = z_ground_ned - height_m``, texture along north."""
-    return Plane(E3.copy(), np.array([0.0, 0.0, z_ground_ned - height_m]), np.array([1.0, 0, 0]),
-                 np.array([0.0, 1.0, 0]), -math.inf, math.inf)
-
-
 @dataclass(frozen=True, eq=False)
 class Terrain:
     """The planar facets of a profile, and the geometric queries of the simulator."""

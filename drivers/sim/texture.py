@@ -86,10 +86,6 @@ class Texture:
         """Texel (metres) of level / octave k."""
         return self.spec.base_texel_m * 2.0**k
 
-    def period_m(self, k: int) -> float:
-        """Period (metres) of level k's image."""
-        return self.size_px * self.texel_m(k)
-
     def level_of(self, footprint_m: float) -> float:
         """Fractional level whose texel equals the pixel footprint."""
         return math.log2(max(footprint_m, 1e-12) / self.spec.base_texel_m)

@@ -72,7 +72,6 @@ class RigidBody:
         self.omega_frd = np.zeros(3)
         self.accel_ned = np.zeros(3)
         """acceleration over the last step"""
-        self._I = params.inertia_kg_m2
         self._Ic = tuple(float(x) for x in params.inertia_kg_m2)
         self._drag = tuple(float(x) for x in params.drag_n_s_per_m)
         self._steps = 0
@@ -178,7 +177,6 @@ class AttitudeController:
                  period_ticks: int = 1) -> None:
         I = np.asarray(inertia_kg_m2, dtype=float)
         wn = np.array([bandwidth_rad_s, bandwidth_rad_s, yaw_bandwidth_rad_s])
-        self._I = I
         self.k_R = I * wn**2
         self.k_w = 2.0 * damping * wn * I
         self.torque_max_nm = np.asarray(torque_max_nm, dtype=float)

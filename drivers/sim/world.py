@@ -352,11 +352,6 @@ class World:
         self._truth, self._truth_tick = truth, self.tick
         return truth
 
-    @property
-    def armed_thrust(self) -> bool:
-        """Whether a command is set (motors running)."""
-        return self._R_d is not None
-
     def imu(self) -> ImuReading:
         tr = self.truth
         return self._imu.read(tr.t_s, tr.omega_frd, tr.specific_force_frd)

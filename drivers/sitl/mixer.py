@@ -129,10 +129,6 @@ class QuadXMixer:
         """(x_m, y_m, spin) per motor in body FRD; spin +1 CCW, -1 CW (seen from above)."""
         return tuple(zip(self._x, self._y, self._dir, strict=True))
 
-    @property
-    def motor_thrusts_n(self) -> tuple[float, ...]:
-        return tuple(m.thrust_n for m in self.motors)
-
     def reset(self) -> None:
         for m in self.motors:
             m.thrust_n = 0.0

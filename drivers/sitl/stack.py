@@ -143,10 +143,3 @@ class SitlStack:
 
     def truth_history(self) -> list[TimedTruth]:
         return [] if self.bridge is None else self.bridge.history()
-
-    def check_alive(self) -> None:
-        """SitlError when ArduPilot or the physics process died."""
-        if self.ardupilot is not None and not self.ardupilot.running:
-            raise SitlError(f"arducopter exited: {self.ardupilot.output_tail(600)}")
-        if self.bridge is not None and not self.bridge.running:
-            raise SitlError(f"the physics process exited: {'; '.join(self.bridge.errors[-3:])}")

@@ -29,7 +29,6 @@ from groundstation.core.frames import quat_to_euler
 
 log = logging.getLogger(__name__)
 
-RESULT = mav  # MAV_RESULT_* constants live on the dialect module
 
 
 def true_thrust_curve(world: Any, cfg: Config) -> tuple[float, float]:

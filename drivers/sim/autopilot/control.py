@@ -51,7 +51,6 @@ class VerticalController:
         self.h_target = 0.0
         self.vz_target = 0.0
         self.integ = 0.0
-        self.active = False
 
     def reset(self, h: float, vz_up: float, throttle_now: float, hover_param: float) -> None:
         """Bumpless start at the current state (ArduPilot's init_U_controller)."""
@@ -59,7 +58,6 @@ class VerticalController:
         self.vz_target = vz_up
         # the integrator (an acceleration) makes the output equal the throttle flying now
         self.integ = (throttle_now / max(hover_param, 1e-3) - 1.0) * GRAVITY_MPS2
-        self.active = True
 
     def step_climb(self, dt: float, h: float, vz_up: float, climb_mps: float,
                    hover_param: float) -> float:

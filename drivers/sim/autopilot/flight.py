@@ -98,12 +98,10 @@ class FlightCore:
 
     def arm(self, t_s: float) -> None:
         self.s = FlightState(armed=True, arm_time_s=t_s, landed=bool(self.world.truth.on_ground))
-        self.vert.active = False
 
     def disarm(self) -> None:
         self.s.armed = False
         self.s.throttle_out = 0.0
-        self.vert.active = False
         self.world.set_command(None)
 
     # --- one control step ---------------------------------------------------------------------
@@ -156,7 +154,6 @@ class FlightCore:
         q_cmd = demand.q if demand.q is not None else level_quat(yaw)
         if kind is DemandKind.ATT_THRUST:
             thr = min(max(demand.value, 0.0), 1.0)
-            self.vert.active = False
         elif kind is DemandKind.ATT_CLIMB:
             thr = self.vert.step_climb(dt_s, h, vz_up, demand.value, hover_param)
         elif kind is DemandKind.ALT_HOLD:

@@ -210,10 +210,6 @@ class Px4Emulator(EmulatorBase):
             self.takeoff_goal_m = None
         return mav.MAV_RESULT_ACCEPTED
 
-    def _set_flight_mode(self, mode: FlightMode, t: float) -> int:
-        main, sub = PX4_MODES[mode]
-        return self.change_mode(int(main), int(sub), t)
-
     def _pilot_event(self, ev: Any, t: float) -> None:
         kind = getattr(ev, "kind", "")
         if kind == "arm":
