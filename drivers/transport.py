@@ -363,7 +363,7 @@ class SerialTransport:
 
     def __init__(self, device: str, baud: int):
         try:
-            import serial  # type: ignore[import-untyped]
+            import serial
         except ImportError as exc:  # pragma: no cover - depends on the installation
             raise RuntimeError("serial links need pyserial (pip install pyserial)") from exc
         self._port = serial.Serial(device, baud, timeout=0, write_timeout=0)

@@ -113,7 +113,9 @@ class MjpegServer:
         self._t_pub = 0.0
         self._clients: set[socket.socket] = set()
         self._httpd = _Server((host, port), self)
-        self.host, self.port = self._httpd.server_address[:2]
+        bound = self._httpd.socket.getsockname()  # (host, port) with port 0 resolved
+        self.host: str = bound[0]
+        self.port: int = bound[1]
         self._thread = threading.Thread(target=self._httpd.serve_forever,
                                         kwargs={"poll_interval": 0.1},
                                         name=f"mjpeg:{self.port}", daemon=True)

@@ -36,6 +36,18 @@ from groundstation.core.camera import CameraKind, CameraModel, pixel_to_cam_ray,
 
 Arr = NDArray[np.float64]
 U8 = NDArray[np.uint8]
+F32 = NDArray[np.float32]
+
+
+def _u8(img: cv2.typing.MatLike) -> U8:
+    """An OpenCV result that is 8-bit by construction (the stubs type every result as a MatLike
+    of any dtype); no copy."""
+    return np.asarray(img, dtype=np.uint8)
+
+
+def _f32(img: cv2.typing.MatLike) -> F32:
+    """An OpenCV result that is float32 by construction; no copy."""
+    return np.asarray(img, dtype=np.float32)
 
 _FLAGS = cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP
 
@@ -219,7 +231,7 @@ class Renderer:
             return img
         g = rng if rng is not None else self._rng
         k = int(g.integers(len(self._noise)))
-        return cv2.addWeighted(img, 1.0, self._noise[k], 1.0, -128.0)
+        return _u8(cv2.addWeighted(img, 1.0, self._noise[k], 1.0, -128.0))
 
     def _levels(self, level: float) -> list[tuple[int, float]]:
         k0 = math.floor(level)
@@ -306,8 +318,8 @@ class Renderer:
             outs.append((cv2.warpPerspective(self._level_image(k), H, size, flags=_FLAGS,
                                              borderMode=cv2.BORDER_WRAP), wgt))
         if len(outs) == 1:
-            return outs[0][0]
-        return cv2.addWeighted(outs[0][0], outs[0][1], outs[1][0], outs[1][1], 0.0)
+            return _u8(outs[0][0])
+        return _u8(cv2.addWeighted(outs[0][0], outs[0][1], outs[1][0], outs[1][1], 0.0))
 
     def _render_general(self, mats: list[tuple[int, Plane, Arr, float]],
                         levels: list[tuple[int, float]]) -> U8:
@@ -323,14 +335,16 @@ class Renderer:
                 vmin = cv2.min(vmin, cv2.transform(rays, row[None, :]))
             _, valid = cv2.threshold(vmin, 0.0, 1.0, cv2.THRESH_BINARY)
             # inverse depth <g, r>/d where the hit is valid, else 0
-            q = cv2.multiply(cv2.transform(rays, (G[2] / d)[None, :].astype(np.float32)), valid)
+            q = _f32(cv2.multiply(cv2.transform(rays, (G[2] / d)[None, :].astype(np.float32)),
+                                  valid))
             qs.append(q)
-            best_q = cv2.max(best_q, q)
+            best_q = _f32(cv2.max(best_q, q))
         out = np.full((h, w), self.options.sky_value, dtype=np.uint8)
         used = []
         for (i, _pl, G, _d), q in zip(mats, qs, strict=True):
-            mask = cv2.bitwise_and(cv2.compare(q, best_q, cv2.CMP_GE),
-                                   cv2.compare(q, 0.0, cv2.CMP_GT))
+            # OpenCV takes a scalar src2 ("array or a scalar"); its stubs list arrays only
+            positive = cv2.compare(q, 0.0, cv2.CMP_GT)  # type: ignore[call-overload]
+            mask = _u8(cv2.bitwise_and(cv2.compare(q, best_q, cv2.CMP_GE), positive))
             x0, y0, bw, bh = cv2.boundingRect(mask)
             if bw == 0 or bh == 0:
                 continue

@@ -26,6 +26,8 @@ from groundstation.config.sim import SegmentKind, TerrainConfig
 from groundstation.core.frames import E3
 
 Arr = NDArray[np.float64]
+Point = Arr | Sequence[float]
+"""a point in NED (m): an array or a tuple, indexed as plain floats"""
 
 
 @dataclass(frozen=True, slots=True)
@@ -94,6 +96,13 @@ class Terrain:
     breaks_s: tuple[float, ...]
     """course coordinate where each non-vertical plane starts (ascending; first = -inf)"""
 
+    # derived in __post_init__, plain floats for the per-tick queries
+    _ground: list[Plane] = field(init=False, repr=False)
+    _breaks: list[float] = field(init=False, repr=False)
+    _lines: list[tuple[float, float]] = field(init=False, repr=False)
+    """(a, b) of each ground facet: height h(s) = a + b s"""
+    _cxy: tuple[float, float] = field(init=False, repr=False)
+
     @staticmethod
     def from_segments(segments: Sequence[Segment], *, course_deg: float = 0.0,
                       z0_ned: float = 0.0, start_s_m: float = 0.0) -> Terrain:
@@ -160,7 +169,7 @@ class Terrain:
     def __post_init__(self) -> None:
         ground = [p for p in self.planes if not p.vertical]
         cx, cy = float(self.course_ned[0]), float(self.course_ned[1])
-        lines = []
+        lines: list[tuple[float, float]] = []
         for p in ground:
             nz = float(p.normal_ned[2])
             nc = float(p.normal_ned @ self.course_ned)
@@ -171,35 +180,35 @@ class Terrain:
         object.__setattr__(self, "_cxy", (cx, cy))
 
     def _index(self, s_m: float) -> int:
-        return max(bisect.bisect_right(self._breaks, s_m) - 1, 0)  # type: ignore[attr-defined]
+        return max(bisect.bisect_right(self._breaks, s_m) - 1, 0)
 
-    def course_s(self, p_ned: ArrayLike) -> float:
-        cx, cy = self._cxy  # type: ignore[attr-defined]
-        return cx * float(p_ned[0]) + cy * float(p_ned[1])  # type: ignore[index]
+    def course_s(self, p_ned: Point) -> float:
+        cx, cy = self._cxy
+        return cx * float(p_ned[0]) + cy * float(p_ned[1])
 
-    def plane_below(self, p_ned: ArrayLike) -> Plane:
+    def plane_below(self, p_ned: Point) -> Plane:
         """The non-vertical facet whose horizontal run contains the vehicle's course coordinate."""
-        return self._ground[self._index(self.course_s(p_ned))]  # type: ignore[attr-defined,no-any-return]
+        return self._ground[self._index(self.course_s(p_ned))]
 
     def height_at_s(self, s_m: float) -> float:
         """Terrain height (up positive, relative to the start ground) at course coordinate s.
         On a step edge, the upper level."""
-        a, b = self._lines[self._index(s_m)]  # type: ignore[attr-defined]
-        return a + b * s_m  # type: ignore[no-any-return]
+        a, b = self._lines[self._index(s_m)]
+        return a + b * s_m
 
-    def ground_z_ned(self, p_ned: ArrayLike) -> float:
+    def ground_z_ned(self, p_ned: Point) -> float:
         """NED z of the terrain surface vertically below (or above) p."""
         return self.z0_ned - self.height_at_s(self.course_s(p_ned))
 
-    def height_above(self, p_ned: ArrayLike) -> float:
+    def height_above(self, p_ned: Point) -> float:
         """Vertical distance from p down to the terrain surface (negative: p is below it)."""
-        return self.ground_z_ned(p_ned) - float(p_ned[2])  # type: ignore[index]
+        return self.ground_z_ned(p_ned) - float(p_ned[2])
 
-    def clearance(self, p_ned: ArrayLike) -> float:
+    def clearance(self, p_ned: Point) -> float:
         """Orthogonal distance d from p to the plane of the facet below it (paper's d)."""
         return self.plane_below(p_ned).distance(p_ned)
 
-    def normal_below(self, p_ned: ArrayLike) -> Arr:
+    def normal_below(self, p_ned: Point) -> Arr:
         """Unit normal eta' (into the terrain) of the facet below p."""
         return self.plane_below(p_ned).normal_ned.copy()
 

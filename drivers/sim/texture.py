@@ -23,6 +23,7 @@ from __future__ import annotations
 import math
 import threading
 from collections import OrderedDict
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -77,8 +78,10 @@ class Texture:
         band[(rho <= 0.0) | (rho > 0.45)] = 0.0
         self._band = band
         self._coef: dict[int, NDArray[np.complex128]] = {}
-        self._levels: OrderedDict[int, U8] = OrderedDict()
+        self._levels: OrderedDict[tuple[int, int], U8] = OrderedDict()
+        """bare levels, keyed (k, -1)"""
         self._padded: OrderedDict[tuple[int, int], U8] = OrderedDict()
+        """wrap-padded levels, keyed (k, pad_px)"""
         self._lock = threading.Lock()
         self._busy: dict[tuple[int, int], threading.Event] = {}
 
@@ -123,16 +126,15 @@ class Texture:
         np.clip(field, 0.0, 255.0, out=field)
         return np.rint(field).astype(np.uint8)
 
-    def _cached(self, key: tuple[int, int], build: object) -> U8:
+    def _cached(self, key: tuple[int, int], build: Callable[[], U8]) -> U8:
         """Get or build one cache entry (key = (level, pad); pad -1 = the bare level); a build in
         progress in another thread is waited for, not repeated."""
         cache = self._levels if key[1] < 0 else self._padded
-        ckey = key[0] if key[1] < 0 else key
         while True:
             with self._lock:
-                img = cache.get(ckey)  # type: ignore[call-overload]
+                img = cache.get(key)
                 if img is not None:
-                    cache.move_to_end(ckey)  # type: ignore[arg-type]
+                    cache.move_to_end(key)
                     return img
                 ev = self._busy.get(key)
                 if ev is None:
@@ -145,9 +147,9 @@ class Texture:
                 ev.wait()
                 continue
             try:
-                img = build()  # type: ignore[operator]
+                img = build()
                 with self._lock:
-                    cache[ckey] = img  # type: ignore[index]
+                    cache[key] = img
                     while len(cache) > self.spec.cache_levels:
                         cache.popitem(last=False)
                 return img

@@ -93,7 +93,7 @@ def _convert(tp: Any, value: Any, where: str, source: str) -> Any:
         if optional:
             return None
         raise ConfigError(f"{source}: {where} must not be empty")
-    if dataclasses.is_dataclass(tp):
+    if isinstance(tp, type) and dataclasses.is_dataclass(tp):
         if not isinstance(value, Mapping):
             raise ConfigError(f"{source}: {where} must be a table, got {value!r}")
         return from_dict(tp, value, source=source, prefix=f"{where}.")

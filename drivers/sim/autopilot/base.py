@@ -24,26 +24,14 @@ from drivers.sim.autopilot.flight import Demand, FlightCore
 from drivers.sim.autopilot.params import ParamTable, SetOutcome
 from drivers.transport import ByteTransport
 from groundstation.config import Config
-from groundstation.core.control import GRAVITY_MPS2
 from groundstation.core.frames import quat_to_euler
 
 log = logging.getLogger(__name__)
 
 
-
-def true_thrust_curve(world: Any, cfg: Config) -> tuple[float, float]:
+def true_thrust_curve(world: Any) -> tuple[float, float]:
     """(thrust_max_n, hover_throttle) of the world's true vehicle (WORLD_API.md "Changes")."""
-    tmax = getattr(world, "thrust_max_n", None)
-    if tmax is None:
-        tmax = getattr(cfg.sim, "thrust_max_n", None)
-    mass = (getattr(world, "mass_kg", None) or getattr(cfg.sim, "mass_kg", None)
-            or cfg.vehicle.mass_kg)
-    if tmax is None:
-        tmax = cfg.vehicle.thrust_max_n
-    hover = getattr(world, "hover_throttle", None)
-    if hover is None:
-        hover = float(mass) * GRAVITY_MPS2 / float(tmax)
-    return float(tmax), float(hover)
+    return float(world.thrust_max_n), float(world.hover_throttle)
 
 
 class EmulatorBase:
@@ -60,7 +48,7 @@ class EmulatorBase:
         self.cfg = cfg
         self.apc = cfg.sim.autopilot
         self.ep = Endpoint(transport, self.apc.system_id, self.apc.component_id)
-        self.thrust_max_n, self.true_hover_throttle = true_thrust_curve(world, cfg)
+        self.thrust_max_n, self.true_hover_throttle = true_thrust_curve(world)
         hover = self.apc.hover_throttle_param or self.true_hover_throttle
         self.params: ParamTable = self._make_params(hover)
         self.flight = FlightCore(world, self.thrust_max_n, self.apc.spool_up_s, self.apc.gps,
@@ -252,6 +240,7 @@ class EmulatorBase:
 
     def _command(self, m: Any, t: float) -> None:
         cmd = int(m.command)
+        result: int | None
         p = [m.param1, m.param2, m.param3, m.param4]
         if m.get_type() == "COMMAND_INT":
             p += [m.x * 1e-7, m.y * 1e-7, m.z]
