@@ -18,9 +18,8 @@ ROOT = Path(__file__).resolve().parents[1]
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
-from groundstation.core.control import GRAVITY_MPS2  # noqa: E402
 from groundstation.core.estimator import TerrainEstimate, TerrainEstimator  # noqa: E402
-from groundstation.core.frames import rot_to_quat, so3_exp  # noqa: E402
+from groundstation.core.frames import GRAVITY_MPS2, rot_to_quat, so3_exp  # noqa: E402
 from groundstation.core.frontend import FlowFrontEnd, FrontEndParams  # noqa: E402
 from groundstation.core.history import AttitudeHistory  # noqa: E402
 from groundstation.core.measurement import FlowMeasurement  # noqa: E402

@@ -13,7 +13,7 @@ from typing import Any
 
 import numpy as np
 
-from groundstation.core.control import GRAVITY_MPS2
+from groundstation.core.frames import GRAVITY_MPS2
 from groundstation.core.types import (
     Arr,
     AttitudeSample,

@@ -27,7 +27,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from drivers.sim.fastmath import quat_to_rot_fast, rot_to_quat_fast, so3_exp_fast
 from groundstation.config.sim import SimVehicleConfig
-from groundstation.core.control import GRAVITY_MPS2
+from groundstation.core.frames import GRAVITY_MPS2
 
 Arr = NDArray[np.float64]
 

@@ -52,8 +52,7 @@ from groundstation.config import Config, from_dict
 from groundstation.config.root import CONFIG_DIR, read_toml
 from groundstation.config.sections import CameraConfig
 from groundstation.core.camera import CameraModel
-from groundstation.core.control import GRAVITY_MPS2
-from groundstation.core.frames import frame_from_normal_and_heading
+from groundstation.core.frames import GRAVITY_MPS2, frame_from_normal_and_heading
 
 Arr = NDArray[np.float64]
 log = logging.getLogger(__name__)

@@ -31,7 +31,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from drivers.sim.vehicle import MotorLag
-from groundstation.core.control import GRAVITY_MPS2
+from groundstation.core.frames import GRAVITY_MPS2
 
 Arr = NDArray[np.float64]
 

@@ -23,7 +23,6 @@ from groundstation.config import Config
 from groundstation.config.sections import HeightLaw, SlopeMode
 from groundstation.core.baselines import LinearFlowRegulator, RangefinderPD
 from groundstation.core.control import (
-    GRAVITY_MPS2,
     ControlInput,
     ControllerConfig,
     ControlLimits,
@@ -33,7 +32,7 @@ from groundstation.core.control import (
     limit_thrust_vector,
     velocity_hold_thrust_vector,
 )
-from groundstation.core.frames import frame_from_normal_and_heading, quat_to_rot, yaw_of
+from groundstation.core.frames import GRAVITY_MPS2, frame_from_normal_and_heading, quat_to_rot, yaw_of
 from groundstation.core.theory import lyapunov
 from groundstation.core.thrust import (
     AccelBias,

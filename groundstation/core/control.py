@@ -23,7 +23,6 @@ from groundstation.core.frames import E3, normalize, rot_to_quat
 from groundstation.core.types import AttitudeCommand
 
 Arr = NDArray[np.float64]
-GRAVITY_MPS2 = 9.80665
 
 
 @dataclass(frozen=True)

@@ -20,6 +20,8 @@ Mat = NDArray[np.float64]
 E1 = np.array([1.0, 0.0, 0.0])
 E2 = np.array([0.0, 1.0, 0.0])
 E3 = np.array([0.0, 0.0, 1.0])
+GRAVITY_MPS2 = 9.80665
+"""standard gravity, m/s²; gravity is +g e3 in NED (the paper's m v̇ = −T R e3 + m g e3)"""
 
 #: Downward camera on an FRD body: camera x (image right) = body right, camera y (image down) =
 #: body backward, camera z (optical axis) = body down. Image "up" therefore looks forward.

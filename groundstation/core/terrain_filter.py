@@ -42,7 +42,7 @@ from filterpy.kalman import update as kf_update
 from numpy.typing import ArrayLike, NDArray
 from scipy.stats import chi2
 
-from groundstation.core.frames import so3_exp
+from groundstation.core.frames import GRAVITY_MPS2, so3_exp
 from groundstation.core.terrain_models import (
     B8T,
     I_G,
@@ -214,7 +214,7 @@ def apply_imu(s: FilterState, t_s: float, accel_frd: ArrayLike, p: FilterParams)
     if s.R_ned_frd is None or s.omega_frd is None or t_s - s.t_att_s > p.max_input_age_s:
         return _evolve(s, a_ned=None)
     R = s.R_ned_frd @ so3_exp(s.omega_frd * (float(t_s) - s.t_att_s))
-    a = R @ np.asarray(accel_frd, dtype=float) + np.array([0.0, 0.0, p.gravity_mps2])
+    a = R @ np.asarray(accel_frd, dtype=float) + np.array([0.0, 0.0, GRAVITY_MPS2])
     return _evolve(s, a_ned=a, t_input_s=float(t_s))
 
 

@@ -5,8 +5,6 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from groundstation.core.control import GRAVITY_MPS2
-
 __all__ = ["FilterParams"]
 
 
@@ -59,7 +57,6 @@ class FilterParams:
     """the distance is initialised once the speed is known to this fraction (linearisation point)"""
     max_input_age_s: float = 0.5
     """an IMU input older than this is no longer held (constant-velocity model)"""
-    gravity_mps2: float = GRAVITY_MPS2
 
     def __post_init__(self) -> None:
         positive = ("d_init_m", "rho_sigma_init_1pm", "v_sigma_init_mps", "grad_sigma_init",

@@ -14,7 +14,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from groundstation.core.control import GRAVITY_MPS2
+from groundstation.core.frames import GRAVITY_MPS2
 
 
 @dataclass(frozen=True)

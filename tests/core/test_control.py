@@ -6,7 +6,6 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from groundstation.core.control import (
-    GRAVITY_MPS2,
     ControlInput,
     ControllerConfig,
     ControlLimits,
@@ -18,6 +17,7 @@ from groundstation.core.control import (
     limit_thrust_vector,
 )
 from groundstation.core.frames import (
+    GRAVITY_MPS2,
     frame_from_normal_and_heading,
     quat_to_rot,
     spherical_direction,

@@ -15,8 +15,7 @@ from drivers.sim.sensors import (
     VelocityModel,
 )
 from groundstation.config.sim import SensorsConfig
-from groundstation.core.control import GRAVITY_MPS2
-from groundstation.core.frames import quat_to_rot, so3_log
+from groundstation.core.frames import GRAVITY_MPS2, quat_to_rot, so3_log
 
 CFG = SensorsConfig()
 N = 20000

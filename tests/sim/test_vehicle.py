@@ -15,8 +15,8 @@ from drivers.sim.vehicle import (
     Vehicle,
 )
 from groundstation.config.sim import SimVehicleConfig
-from groundstation.core.control import GRAVITY_MPS2
 from groundstation.core.frames import (
+    GRAVITY_MPS2,
     euler_to_rot,
     quat_to_euler,
     quat_to_rot,

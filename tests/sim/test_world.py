@@ -10,8 +10,7 @@ import pytest
 
 from drivers.sim.world import SimFrame, VehicleCommand, World
 from groundstation.config import load_config, load_scenario
-from groundstation.core.control import GRAVITY_MPS2
-from groundstation.core.frames import euler_to_quat
+from groundstation.core.frames import GRAVITY_MPS2, euler_to_quat
 
 LEVEL = np.array([1.0, 0.0, 0.0, 0.0])
 

@@ -12,8 +12,7 @@ from drivers.sitl.mixer import isa_density_ratio
 from drivers.sitl.physics import SitlModel, SitlPhysics
 from drivers.sitl.protocol import encode_state, parse_like_sitl
 from groundstation.config import load_scenario
-from groundstation.core.control import GRAVITY_MPS2
-from groundstation.core.frames import euler_to_quat, quat_to_rot, so3_log
+from groundstation.core.frames import GRAVITY_MPS2, euler_to_quat, quat_to_rot, so3_log
 
 RATE = 1200.0
 

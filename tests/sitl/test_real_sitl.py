@@ -19,7 +19,7 @@ import pytest
 from drivers.sitl.process import port_free
 from drivers.sitl.stack import SitlStack, SitlStackOptions
 from groundstation.config import load_scenario
-from groundstation.core.control import GRAVITY_MPS2
+from groundstation.core.frames import GRAVITY_MPS2
 
 BINARY = os.environ.get("ARDUPILOT_SITL", "")
 

@@ -17,8 +17,7 @@ import numpy as np
 from drivers.sim.render import Renderer, RenderOptions
 from drivers.sim.terrain import Segment, SegmentKind, Terrain
 from groundstation.core.camera import CameraModel, pinhole_from_fov
-from groundstation.core.control import GRAVITY_MPS2
-from groundstation.core.frames import euler_to_rot, rot_to_quat, unskew
+from groundstation.core.frames import GRAVITY_MPS2, euler_to_rot, rot_to_quat, unskew
 from groundstation.core.history import AttitudeHistory
 from groundstation.core.types import AttitudeSample, ImuSample, VelocitySample
 

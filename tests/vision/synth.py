@@ -15,8 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from groundstation.core.control import GRAVITY_MPS2
-from groundstation.core.frames import euler_to_rot, rot_to_quat, skew
+from groundstation.core.frames import GRAVITY_MPS2, euler_to_rot, rot_to_quat, skew
 from groundstation.core.measurement import FlowEstimator, FlowMeasurement, WindowFlow
 from groundstation.core.pointfit import window_gains
 from groundstation.core.terrain_filter import FilterParams

@@ -6,9 +6,8 @@ import numpy as np
 import pytest
 from scipy.stats import chi2
 
-from groundstation.core.control import GRAVITY_MPS2
 from groundstation.core.estimator import TerrainEstimator
-from groundstation.core.frames import quat_to_rot
+from groundstation.core.frames import GRAVITY_MPS2, quat_to_rot
 from groundstation.core.terrain_filter import (
     FilterParams,
     apply_imu,

@@ -15,8 +15,7 @@ import math
 
 import numpy as np
 
-from groundstation.core.control import GRAVITY_MPS2
-from groundstation.core.frames import euler_to_quat, quat_to_euler, quat_to_rot
+from groundstation.core.frames import GRAVITY_MPS2, euler_to_quat, quat_to_euler, quat_to_rot
 
 
 def level_quat(yaw_rad: float) -> np.ndarray:

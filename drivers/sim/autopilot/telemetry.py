@@ -14,8 +14,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from drivers.mavlink.codec import mav
-from groundstation.core.control import GRAVITY_MPS2
-from groundstation.core.frames import quat_to_euler
+from groundstation.core.frames import GRAVITY_MPS2, quat_to_euler
 
 if TYPE_CHECKING:
     from drivers.sim.autopilot.base import EmulatorBase
