@@ -168,8 +168,10 @@ class ArduPilotLink:
         return self._identity
 
     def take_messages(self) -> list[RawMessage]:
-        """Every whole MAVLink message written or read since the last call, oldest first, as
-        sent and as received (before any filtering), stamped when written or read."""
+        """Every whole MAVLink message written or read since the last call, as sent and as
+        received (before any filtering), stamped when written or read: outgoing in wire order,
+        incoming in read order, the two interleaved as they were kept. At most ``raw_capacity``;
+        older ones are dropped and counted in ``health().counters["raw_dropped"]``."""
         return [] if self._s is None else self._s.take_messages()
 
     # --- telemetry ----------------------------------------------------------------------------

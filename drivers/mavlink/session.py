@@ -142,7 +142,8 @@ class MavlinkSession:
             self._raw.append(RawMessage(outgoing, t, raw))
 
     def take_messages(self) -> list[RawMessage]:
-        """Every message written or read since the last call, oldest first."""
+        """Every message written or read since the last call, in the order kept (each direction
+        in order)."""
         with self._raw_lock:
             out = list(self._raw)
             self._raw.clear()

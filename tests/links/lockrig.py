@@ -14,7 +14,7 @@ from drivers.sim.runner import RunnerClock, SimRunner
 from drivers.sim.world import World
 from drivers.transport import PipeEnd, pipe_pair
 from groundstation.config import Config, build_config
-from groundstation.core.types import AttitudeCommand
+from groundstation.core.types import AttitudeCommand, FlightMode
 from groundstation.ports import LinkEvent
 
 LEVEL = np.array([1.0, 0.0, 0.0, 0.0])
@@ -78,8 +78,7 @@ class LockRig:
     def ready_to_fly(self) -> None:
         """GUIDED_NOGPS, thrust set-up, wait for the estimator, arm, spool up."""
         link = self.link
-        assert link.commands.set_mode(__import__("groundstation.core.types", fromlist=["x"]).FlightMode
-                             .GUIDED_NOGPS).accepted
+        assert link.commands.set_mode(FlightMode.GUIDED_NOGPS).accepted
         setup = link.params.prepare_attitude_control()
         assert setup.thrust_is_thrust
         link.set_hover_throttle(self.world.hover_throttle, self.world.hover_thrust_n)
