@@ -93,10 +93,10 @@ def _convert(tp: Any, value: Any, where: str, source: str) -> Any:
         if optional:
             return None
         raise ConfigError(f"{source}: {where} must not be empty")
-    if isinstance(tp, type) and dataclasses.is_dataclass(tp):
+    if dataclasses.is_dataclass(tp):
         if not isinstance(value, Mapping):
             raise ConfigError(f"{source}: {where} must be a table, got {value!r}")
-        return from_dict(tp, value, source=source, prefix=f"{where}.")
+        return from_dict(typing.cast(type, tp), value, source=source, prefix=f"{where}.")
     origin = typing.get_origin(tp)
     if origin is tuple:
         args = typing.get_args(tp)
