@@ -1,6 +1,6 @@
 """The small interfaces the application needs from the outside world (STYLE.md "Layers").
 
-Drivers implement these Protocols (``drivers/``); the application (``groundstation/app``) uses only
+Drivers implement these Protocols (``drivers/``); the flight loop (``groundstation/flight``) uses only
 them, so it cannot tell the simulator from a real vehicle. Every sample is stamped on the ground's
 monotonic clock, given by a :class:`Clock` (the real one, or the simulator's tick clock in lockstep).
 """

@@ -46,13 +46,13 @@ from drivers.sim.state import (
 )
 from drivers.sim.terrain import Terrain
 from drivers.sim.texture import TextureSpec, shared_texture
-from drivers.sim.vehicle import GRAVITY_MPS2, Vehicle
+from drivers.sim.vehicle import Vehicle
 from drivers.sim.wind import WindModel
 from groundstation.config import Config, from_dict
 from groundstation.config.root import CONFIG_DIR, read_toml
 from groundstation.config.sections import CameraConfig
 from groundstation.core.camera import CameraModel
-from groundstation.core.frames import frame_from_normal_and_heading
+from groundstation.core.frames import GRAVITY_MPS2, frame_from_normal_and_heading
 
 Arr = NDArray[np.float64]
 log = logging.getLogger(__name__)
@@ -350,11 +350,6 @@ class World:
             landed=landed, collided=crashed, wind_ned=self.wind.current.copy(), R_ned_frd=R.copy())
         self._truth, self._truth_tick = truth, self.tick
         return truth
-
-    @property
-    def armed_thrust(self) -> bool:
-        """Whether a command is set (motors running)."""
-        return self._R_d is not None
 
     def imu(self) -> ImuReading:
         tr = self.truth

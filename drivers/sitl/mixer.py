@@ -31,6 +31,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from drivers.sim.vehicle import MotorLag
+from groundstation.core.frames import GRAVITY_MPS2
 
 Arr = NDArray[np.float64]
 
@@ -40,7 +41,7 @@ QUAD_X: tuple[tuple[float, int], ...] = ((45.0, +1), (-135.0, +1), (-45.0, -1), 
 #: ISA troposphere
 _T0_K = 288.15
 _LAPSE_K_PER_M = 0.0065
-_DENSITY_EXP = 9.80665 / (_LAPSE_K_PER_M * 287.05287) - 1.0  # 4.2559
+_DENSITY_EXP = GRAVITY_MPS2 / (_LAPSE_K_PER_M * 287.05287) - 1.0  # 4.2559
 
 
 def isa_density_ratio(alt_amsl_m: float) -> float:
@@ -127,10 +128,6 @@ class QuadXMixer:
     def geometry(self) -> tuple[tuple[float, float, float], ...]:
         """(x_m, y_m, spin) per motor in body FRD; spin +1 CCW, -1 CW (seen from above)."""
         return tuple(zip(self._x, self._y, self._dir, strict=True))
-
-    @property
-    def motor_thrusts_n(self) -> tuple[float, ...]:
-        return tuple(m.thrust_n for m in self.motors)
 
     def reset(self) -> None:
         for m in self.motors:

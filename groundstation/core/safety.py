@@ -1,6 +1,6 @@
 """Failsafe rules (pure): what is wrong now, given the ages and estimates the application measures.
 
-The application decides the actions (groundstation/app/fsm.py); this module only detects. The
+The flight loop decides the actions (groundstation/flight/supervisor.py); this module only detects. The
 Lyapunov monitor implements the live no-collision check: along the closed loop L (eq. 15) should not
 increase (eq. 16); a sustained rise above its running minimum means the assumptions are broken
 (terrain, gains or estimates) and the guarantee d(t) > 0 no longer holds.

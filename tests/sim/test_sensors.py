@@ -14,9 +14,8 @@ from drivers.sim.sensors import (
     PositionModel,
     VelocityModel,
 )
-from drivers.sim.vehicle import GRAVITY_MPS2
 from groundstation.config.sim import SensorsConfig
-from groundstation.core.frames import quat_to_rot, so3_log
+from groundstation.core.frames import GRAVITY_MPS2, quat_to_rot, so3_log
 
 CFG = SensorsConfig()
 N = 20000

@@ -8,7 +8,6 @@ import numpy as np
 
 from drivers.sim.fastmath import quat_to_rot_fast, rot_to_quat_fast, so3_exp_fast
 from drivers.sim.vehicle import (
-    GRAVITY_MPS2,
     AttitudeController,
     MotorLag,
     RigidBody,
@@ -17,6 +16,7 @@ from drivers.sim.vehicle import (
 )
 from groundstation.config.sim import SimVehicleConfig
 from groundstation.core.frames import (
+    GRAVITY_MPS2,
     euler_to_rot,
     quat_to_euler,
     quat_to_rot,

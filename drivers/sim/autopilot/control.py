@@ -15,9 +15,7 @@ import math
 
 import numpy as np
 
-from groundstation.core.frames import euler_to_quat, quat_to_euler, quat_to_rot
-
-G = 9.80665
+from groundstation.core.frames import GRAVITY_MPS2, euler_to_quat, quat_to_euler, quat_to_rot
 
 
 def level_quat(yaw_rad: float) -> np.ndarray:
@@ -52,15 +50,13 @@ class VerticalController:
         self.h_target = 0.0
         self.vz_target = 0.0
         self.integ = 0.0
-        self.active = False
 
     def reset(self, h: float, vz_up: float, throttle_now: float, hover_param: float) -> None:
         """Bumpless start at the current state (ArduPilot's init_U_controller)."""
         self.h_target = h
         self.vz_target = vz_up
         # the integrator (an acceleration) makes the output equal the throttle flying now
-        self.integ = (throttle_now / max(hover_param, 1e-3) - 1.0) * G
-        self.active = True
+        self.integ = (throttle_now / max(hover_param, 1e-3) - 1.0) * GRAVITY_MPS2
 
     def step_climb(self, dt: float, h: float, vz_up: float, climb_mps: float,
                    hover_param: float) -> float:
@@ -83,9 +79,9 @@ class VerticalController:
         v_cmd = self.vz_target + self.kp_pos * (self.h_target - h)
         e_v = v_cmd - vz_up
         self.integ += self.ki_vel * e_v * dt
-        self.integ = min(max(self.integ, -G), G)
+        self.integ = min(max(self.integ, -GRAVITY_MPS2), GRAVITY_MPS2)
         a_up = self.kp_vel * e_v + self.integ
-        return min(max(hover_param * (1.0 + a_up / G), 0.0), 1.0)
+        return min(max(hover_param * (1.0 + a_up / GRAVITY_MPS2), 0.0), 1.0)
 
 
 class HorizontalHold:
@@ -104,7 +100,7 @@ class HorizontalHold:
             a = self.kp * (self.target - p_ned[:2]) - self.kd * v_ned[:2]
         else:
             a = -self.kd * v_ned[:2]
-        lim = G * math.tan(self.lean_max)
+        lim = GRAVITY_MPS2 * math.tan(self.lean_max)
         n = float(np.linalg.norm(a))
         if n > lim:
             a = a * (lim / n)
@@ -112,8 +108,8 @@ class HorizontalHold:
         cy, sy = math.cos(yaw), math.sin(yaw)
         a_fwd = cy * a[0] + sy * a[1]
         a_right = -sy * a[0] + cy * a[1]
-        pitch = -math.atan2(a_fwd, G)
-        roll = math.atan2(a_right * math.cos(pitch), G)
+        pitch = -math.atan2(a_fwd, GRAVITY_MPS2)
+        roll = math.atan2(a_right * math.cos(pitch), GRAVITY_MPS2)
         return euler_to_quat(roll, pitch, yaw)
 
 
