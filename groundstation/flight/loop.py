@@ -18,6 +18,7 @@ on the simulated clock and link commands run on a cooperative worker.
 
 from __future__ import annotations
 
+import functools
 import logging
 import queue
 import threading
@@ -325,16 +326,19 @@ class FlightApp:
             if not self.lockstep:
                 self._actions.put(action)
             elif isinstance(self.clock, CooperativeClock):  # runs between iterations, on sim time
-                self.clock.submit(lambda a=action: self._results.put((a, self._execute(a))))
+                self.clock.submit(functools.partial(self._run_and_report, action))
             else:
-                self._results.put((action, self._execute(action)))
+                self._run_and_report(action)
+
+    def _run_and_report(self, action: Action) -> None:
+        self._results.put((action, self._execute(action)))
 
     def _worker(self) -> None:
         while not self._stop.is_set():
             action = self._actions.get()
             if action is None:
                 return
-            self._results.put((action, self._execute(action)))
+            self._run_and_report(action)
 
     def _execute(self, a: Action) -> CommandResult:
         cmds = self.link.commands
