@@ -1,15 +1,18 @@
 """Fast point-wise fits of the planar flow model for the front-end (same results as core.flow).
 
 :func:`groundstation.core.flow.fit_translational_flow` and
-:func:`~groundstation.core.flow.fit_plane_normal`
-build one 3x3 block per point and contract them with ``einsum``; here the structure of the blocks is
-used instead, so every sum is one matrix product:
+:func:`~groundstation.core.flow.fit_plane_normal` build one 3x3 block per point and contract them
+with ``einsum``; here each problem ``r_i = A_i x - b_i`` is written once as per-point features, the
+unique entries of ``A_iᵀA_i`` and ``A_iᵀb_i`` side by side in one (N, K + n) matrix, so that every
+weighted sum of an iteration is one matrix-vector product, and so is every squared residual:
+``|r_i|² = xᵀ A_iᵀA_i x - 2 xᵀ A_iᵀb_i + |b_i|²``. The blocks:
 
-- translational flow, ``A_i = -c_i pi_i`` with ``c_i = <p_i, eta>``: ``Σ w_i A_iᵀA_i =
-  (Σ w_i c_i²) I - Pᵀ diag(w c²) P`` (pi_i is a symmetric projector) and ``Σ w_i A_iᵀ b_i =
-  -Σ w_i c_i pi_i b_i``;
+- translational flow, ``A_i = -c_i pi_i`` with ``c_i = <p_i, eta>``: ``A_iᵀA_i = c_i² pi_i``
+  (pi_i is a symmetric projector), ``A_iᵀb_i = -c_i pi_i b_i``;
 - plane normal with V known, ``A_i = -(pi_i V) p_iᵀ``: ``A_iᵀA_i = |pi_i V|² p_i p_iᵀ`` and
-  ``A_iᵀ b_i = -p_i <pi_i V, b_i>``.
+  ``A_iᵀ b_i = -p_i <pi_i V, b_i>``;
+- the planar flow matrix, ``A_i = -pi_i (p_iᵀ ⊗ I)``: ``(A_iᵀA_i)[3j+a, 3k+b] = p_ij p_ik
+  (pi_i)_ab``.
 
 The robust weighting (prior weights, by default the core's ``"eq10"`` 1/<p_i, eta>, times Huber
 weights, rejection beyond ``reject_k`` sigma, sigma from the median residual) and the sandwich
@@ -33,59 +36,160 @@ Arr = NDArray[np.float64]
 _EYE = np.eye(3)
 
 
+def _unique_index(n: int) -> tuple[Arr, NDArray[np.intp], Arr]:
+    """For the upper triangle of a symmetric n x n matrix stored row-major as a vector: its
+    (row, col) pairs, the index that rebuilds the full matrix, and the multiplicity (1 on the
+    diagonal, 2 off it) that turns ``Σ S_ab x_a x_b`` into a dot product."""
+    iu = np.triu_indices(n)
+    pos = np.empty((n, n), dtype=np.intp)
+    pos[iu] = pos[iu[1], iu[0]] = np.arange(len(iu[0]))
+    full = pos.reshape(-1)
+    mult = np.where(iu[0] == iu[1], 1.0, 2.0)
+    return np.array(iu), full, mult
+
+
+_IU3, _FULL3, _MULT3 = _unique_index(3)
+_I6 = np.array([1.0, 0.0, 0.0, 1.0, 0.0, 1.0])
+"""the identity's upper triangle"""
+_IU9, _FULL9, _MULT9 = _unique_index(9)
+
+
+def outer6(P: Arr) -> Arr:
+    """(6, N) products p_a p_b (xx, xy, xz, yy, yz, zz) of each row of P (N, 3): weighted second
+    moments of the points are then one matrix-vector product,
+    ``sym6(outer6(P) @ a) = Pᵀ diag(a) P``."""
+    Pt = np.ascontiguousarray(P.T)
+    return Pt[_IU3[0]] * Pt[_IU3[1]]
+
+
+def sym6(s: Arr) -> Arr:
+    """The symmetric 3x3 matrix from its 6 upper-triangle values (xx, xy, xz, yy, yz, zz)."""
+    return s[..., _FULL3].reshape(*s.shape[:-1], 3, 3)
+
+
 def sym_sum(P: Arr, a: Arr) -> Arr:
     """Σ_i a_i pi_i = (Σ a) I - Pᵀ diag(a) P."""
     return float(a.sum()) * _EYE - (P * a[:, None]).T @ P
 
 
+def median(a: Arr) -> float:
+    """``np.median`` of a 1-D array (the same value, bit for bit) without its generic overhead."""
+    n = a.shape[0]
+    k = n // 2
+    if n % 2:
+        return float(np.partition(a, k)[k])
+    part = np.partition(a, (k - 1, k))
+    return float((part[k - 1] + part[k]) / 2.0)
+
+
+def inv3(A: Arr) -> Arr | None:
+    """Inverse of a 3x3 matrix by its adjugate (Python floats: no LAPACK call overhead); None
+    when it is singular or not finite."""
+    (a, b, c), (d, e, f), (g, h, i) = A.tolist()
+    c00, c01, c02 = e * i - f * h, f * g - d * i, d * h - e * g
+    det = a * c00 + b * c01 + c * c02
+    if det == 0.0 or not np.isfinite(det):
+        return None
+    r = 1.0 / det
+    return np.array([[c00 * r, (c * h - b * i) * r, (b * f - c * e) * r],
+                     [c01 * r, (a * i - c * g) * r, (c * d - a * f) * r],
+                     [c02 * r, (b * g - a * h) * r, (a * e - b * d) * r]])
+
+
 def _solve3(A: Arr, b: Arr) -> Arr:
-    try:
-        return np.asarray(np.linalg.solve(A, b), dtype=float)
-    except np.linalg.LinAlgError:
+    A_inv = inv3(A)
+    if A_inv is None:
         return np.asarray(np.linalg.lstsq(A, b, rcond=None)[0], dtype=float)
+    return A_inv @ b
 
 
-def _robust(normal: Callable[[Arr], Arr], rhs: Callable[[Arr], Arr], resid: Callable[[Arr], Arr],
-            w0: Arr, huber_k: float, reject_k: float, iterations: int
-            ) -> tuple[Arr, Arr, NDArray[np.bool_]]:
+@dataclass(frozen=True, eq=False)
+class _Design:
+    """``r_i = A_i x - b_i`` for N points as features (see the module docstring)."""
+
+    NR: Arr
+    """(K + n, N): the K unique entries of A_iᵀA_i (upper triangle, row-major), then A_iᵀb_i, one
+    column per point (rows contiguous: building and weighting them gathers whole rows)"""
+    bb: Arr
+    """(N,) |b_i|²"""
+    n: int
+    full: NDArray[np.intp]
+    mult: Arr
+
+    @property
+    def K(self) -> int:
+        return self.NR.shape[0] - self.n
+
+    def normal(self, w: Arr) -> Arr:
+        """Σ w_i A_iᵀA_i (n, n)."""
+        return (self.NR[:self.K] @ w)[self.full].reshape(self.n, self.n)
+
+    def moments(self, w: Arr) -> tuple[Arr, Arr]:
+        """(Σ w_i A_iᵀA_i, Σ w_i A_iᵀb_i)."""
+        s = self.NR @ w
+        return s[self.full].reshape(self.n, self.n), s[self.K:]
+
+    def r2(self, x: Arr) -> Arr:
+        """(N,) squared residual norms at x (clipped at 0 against round-off)."""
+        if self.n == 3:
+            a, b, c = x.tolist()
+            z = np.array([a * a, 2.0 * a * b, 2.0 * a * c, b * b, 2.0 * b * c, c * c,
+                          -2.0 * a, -2.0 * b, -2.0 * c])
+        else:
+            z = np.concatenate([x[_IU9[0]] * x[_IU9[1]] * self.mult, -2.0 * x])
+        r2 = z @ self.NR
+        r2 += self.bb
+        return np.maximum(r2, 0.0, out=r2)
+
+
+def _design(AtA_unique: Arr, Atb: Arr, b: Arr) -> _Design:
+    """From the (K, N) and (n, N) feature rows and the (N, 3) targets."""
+    n = Atb.shape[0]
+    full, mult = (_FULL3, _MULT3) if n == 3 else (_FULL9, _MULT9)
+    return _Design(np.concatenate([AtA_unique, Atb]), np.einsum("ij,ij->i", b, b), n, full,
+                   mult)
+
+
+def _irls(d: _Design, solve: Callable[[Arr, Arr], Arr], w0: Arr, huber_k: float,
+          reject_k: float, iterations: int) -> tuple[Arr, Arr, NDArray[np.bool_]]:
     """IRLS as core.flow._robust_lsq (Huber weights times the prior weights ``w0``): returns
-    (x, per-point residual vectors, inliers)."""
-    w = w0.copy()
+    (x, squared residual norms at x, inliers)."""
+    w = w0
     inl = np.ones(len(w0), dtype=bool)
-    x = np.zeros(3)
+    all_in = True
+    x = np.zeros(d.n)
     for it in range(max(1, iterations)):
-        x = _solve3(normal(w), rhs(w))
+        x = solve(*d.moments(w))
         if it == iterations - 1:
             break
-        rv = resid(x)
-        r = np.sqrt(np.einsum("ij,ij->i", rv, rv))
-        sigma = float(np.median(r[inl])) / 1.1774 if inl.any() else 0.0
+        r = np.sqrt(d.r2(x))
+        # residuals live in the 2-D tangent plane: |r| ~ sigma * chi(2); median |r| = 1.1774 sigma
+        sigma = median(r if all_in else r[inl]) / 1.1774 if all_in or inl.any() else 0.0
         if sigma <= 1e-15:
             break
         inl = r <= reject_k * sigma
+        all_in = bool(inl.all())
         scaled = r / (huber_k * sigma)
         w = w0 * np.where(inl, np.minimum(1.0, 1.0 / np.maximum(scaled, 1e-12)), 0.0)
-    return x, resid(x), inl
+    return x, d.r2(x), inl
 
 
-def _result(x: Arr, rv: Arr, inl: NDArray[np.bool_], normal: Callable[[Arr], Arr],
-            w0: Arr) -> FlowFit:
-    r2 = np.einsum("ij,ij->i", rv, rv)
-    n_used = int(inl.sum())
+def _result(x: Arr, r2: Arr, inl: NDArray[np.bool_], d: _Design, w0: Arr) -> FlowFit:
+    n_used = int(np.count_nonzero(inl))
     dof = max(2 * n_used - 3, 1)
-    s2 = float(r2[inl].sum()) / dof
+    r2_in = r2[inl]
+    s2 = float(r2_in.sum()) / dof
     if n_used:
         # sandwich covariance of the weighted estimate under i.i.d. residuals of variance s2
-        wi = np.where(inl, w0, 0.0)
-        H = normal(wi)
-        try:
-            H_inv = np.linalg.inv(H)
-        except np.linalg.LinAlgError:
+        wi = w0 * inl
+        H, G = d.normal(wi), d.normal(wi * wi)
+        H_inv = inv3(H)
+        if H_inv is None:
             H_inv = np.linalg.pinv(H)
-        cov = s2 * H_inv @ normal(wi * wi) @ H_inv
+        cov = s2 * H_inv @ G @ H_inv
     else:
         cov = np.full((3, 3), np.inf)
-    rms = float(np.sqrt(r2[inl].mean())) if n_used else float("nan")
+    rms = float(np.sqrt(r2_in.mean())) if n_used else float("nan")
     return FlowFit(x=x, cov=cov, inliers=inl, residual_rms=rms, sigma=float(np.sqrt(s2)),
                    n_used=n_used)
 
@@ -100,21 +204,13 @@ def fit_translational_flow_fast(P: Arr, F: Arr, eta: Arr, *, huber_k: float = 1.
                                 weighting: Literal["eq10", "uniform"] = "eq10") -> FlowFit:
     """Same as :func:`groundstation.core.flow.fit_translational_flow` (robust), P and F (N, 3)."""
     c = P @ eta
+    c2 = c * c
     piF = F - P * np.einsum("ij,ij->i", P, F)[:, None]
-    cF = c[:, None] * piF
+    AtA = (_I6[:, None] - outer6(P)) * c2  # c² (I - p pᵀ)
+    d = _design(AtA, piF.T * -c, F)
     w0 = eq10_prior(P, eta) if weighting == "eq10" else np.ones(len(P))
-
-    def normal(w: Arr) -> Arr:
-        return sym_sum(P, w * c * c)
-
-    def rhs(w: Arr) -> Arr:
-        return -(w @ cF)
-
-    def resid(x: Arr) -> Arr:
-        return -c[:, None] * (x[None, :] - P * (P @ x)[:, None]) - F
-
-    x, rv, inl = _robust(normal, rhs, resid, w0, huber_k, reject_k, iterations)
-    return _result(x, rv, inl, normal, w0)
+    x, r2, inl = _irls(d, _solve3, w0, huber_k, reject_k, iterations)
+    return _result(x, r2, inl, d, w0)
 
 
 def fit_plane_normal_fast(P: Arr, F: Arr, V: Arr, *, huber_k: float = 1.5, reject_k: float = 4.0,
@@ -123,19 +219,10 @@ def fit_plane_normal_fast(P: Arr, F: Arr, V: Arr, *, huber_k: float = 1.5, rejec
     piV = V[None, :] - P * (P @ V)[:, None]
     q = np.einsum("ij,ij->i", piV, piV)
     s = np.einsum("ij,ij->i", piV, F)
-
-    def normal(w: Arr) -> Arr:
-        return (P * (w * q)[:, None]).T @ P
-
-    def rhs(w: Arr) -> Arr:
-        return -((w * s) @ P)
-
-    def resid(x: Arr) -> Arr:
-        return -piV * (P @ x)[:, None] - F
-
+    d = _design(outer6(P) * q, P.T * -s, F)
     w0 = np.ones(len(P))
-    x, rv, inl = _robust(normal, rhs, resid, w0, huber_k, reject_k, iterations)
-    return _result(x, rv, inl, normal, w0)
+    x, r2, inl = _irls(d, _solve3, w0, huber_k, reject_k, iterations)
+    return _result(x, r2, inl, d, w0)
 
 
 def window_gains(P: Arr, eta_hat: Arr, estimator: FlowEstimator,
@@ -151,9 +238,18 @@ def window_gains(P: Arr, eta_hat: Arr, estimator: FlowEstimator,
     c = P @ eta_hat
     u = eq10_prior(P, eta_hat) if (estimator is FlowEstimator.EQ10 or weighting == "eq10") else (
         np.ones(len(P)))
-    A = sym_sum(P, u * c * c)
-    M = np.stack([sym_sum(P, u * c * P[:, j]) for j in range(3)])
-    G = np.asarray(np.linalg.solve(A[None, :, :], M), dtype=float)
+    a = u * c
+    # row 0 of S: Σ u c² and Σ u c² p pᵀ; row 1 + j: Σ u c p_j and Σ u c p_j p pᵀ
+    wts = np.concatenate([(a * c)[None, :], P.T * a])
+    S = wts @ np.concatenate([np.ones((1, len(P))), outer6(P)]).T
+    A = S[0, 0] * _EYE - sym6(S[0, 1:])
+    M = S[1:, 0, None, None] * _EYE - sym6(S[1:, 1:])
+    A_inv = inv3(A)
+    if A_inv is None:
+        G = np.asarray(np.linalg.lstsq(A, M.transpose(1, 0, 2).reshape(3, 9), rcond=None)[0],
+                       dtype=float).reshape(3, 3, 3).transpose(1, 0, 2)
+    else:
+        G = np.einsum("ab,jbc->jac", A_inv, M)
     return G, A
 
 
@@ -192,6 +288,15 @@ class MatrixFit:
 
 
 _U9 = np.eye(3).reshape(9) / np.sqrt(3.0)
+_Q_ROWS = 3 * (_IU9[0] // 3) + _IU9[1] // 3
+_PI_ROWS = 3 * (_IU9[0] % 3) + _IU9[1] % 3
+_UU9 = np.outer(_U9, _U9)
+
+
+def _solve_min_norm(N: Arr, rhs: Arr) -> Arr:
+    # N has the null vector u = vec(I)/sqrt(3) (pi_i p_i = 0) and the right-hand side is orthogonal
+    # to it, so (N + u uᵀ)⁻¹ rhs is the minimum-norm solution and (N + u uᵀ)⁻¹ - u uᵀ = N⁺
+    return np.asarray(np.linalg.solve(N + _UU9, rhs), dtype=float)
 
 
 def fit_flow_matrix(P: Arr, F: Arr, *, huber_k: float = 1.5, reject_k: float = 4.0,
@@ -203,48 +308,18 @@ def fit_flow_matrix(P: Arr, F: Arr, *, huber_k: float = 1.5, reject_k: float = 4
     window, independently of the vertical velocity.
     """
     n = len(P)
-    piF = F - P * np.einsum("ij,ij->i", P, F)[:, None]
-    Q = (P[:, :, None] * P[:, None, :]).reshape(n, 9)  # vec(p pᵀ), index 3 j + k
-
-    def normal(w: Arr) -> Arr:
-        S2 = (P * w[:, None]).T @ P
-        T4 = (Q * w[:, None]).T @ Q  # [3j+k, 3a+b] = Σ w p_j p_k p_a p_b
-        # kron(S2, I) - T4 with T4's indices reordered to [3j+a, 3k+b]
-        K = (S2[:, None, :, None] * _EYE[None, :, None, :]).reshape(9, 9)
-        return K - T4.reshape(3, 3, 3, 3).transpose(0, 2, 1, 3).reshape(9, 9)
-
-    def rhs(w: Arr) -> Arr:
-        R = piF.T @ (P * w[:, None])  # R[a, j] = Σ w (pi b)_a p_j
-        return -R.T.reshape(9)  # column-major vec: index 3 j + a
-
-    def resid(m: Arr) -> Arr:
-        M = m.reshape(3, 3).T  # from column-major
-        Mp = P @ M.T
-        return -(Mp - P * np.einsum("ij,ij->i", P, Mp)[:, None]) - F
-
-    # N has the null vector u = vec(I)/sqrt(3) (pi_i p_i = 0) and the right-hand side is orthogonal
-    # to
-    # it, so (N + u uᵀ)⁻¹ rhs is the minimum-norm solution and (N + u uᵀ)⁻¹ - u uᵀ = N⁺
-    uu = np.outer(_U9, _U9)
-    w = np.ones(n)
-    inl = np.ones(n, dtype=bool)
-    m = np.zeros(9)
-    for it in range(max(1, iterations)):
-        m = np.asarray(np.linalg.solve(normal(w) + uu, rhs(w)), dtype=float)
-        if it == iterations - 1:
-            break
-        rv = resid(m)
-        r = np.sqrt(np.einsum("ij,ij->i", rv, rv))
-        sigma = float(np.median(r[inl])) / 1.1774 if inl.any() else 0.0
-        if sigma <= 1e-15:
-            break
-        inl = r <= reject_k * sigma
-        w = np.where(inl, np.minimum(1.0, 1.0 / np.maximum(r / (huber_k * sigma), 1e-12)), 0.0)
-    rv = resid(m)
-    r2 = np.einsum("ij,ij->i", rv, rv)
-    n_used = int(inl.sum())
+    Pt = np.ascontiguousarray(P.T)
+    piFt = (F - P * np.einsum("ij,ij->i", P, F)[:, None]).T
+    Q = (Pt[:, None, :] * Pt[None, :, :]).reshape(9, n)  # p_j p_k at row 3 j + k
+    Pi = _EYE.reshape(9, 1) - Q  # (pi_i)_ab at row 3 a + b
+    # (A_iᵀA_i)[3j+a, 3k+b] = p_j p_k (pi_i)_ab, taken at the upper-triangle pairs only
+    AtA = Q[_Q_ROWS] * Pi[_PI_ROWS]
+    Atb = -(Pt[:, None, :] * piFt[None, :, :]).reshape(9, n)  # -p_j (pi F)_a at row 3 j + a
+    d = _design(AtA, Atb, F)
+    m, r2, inl = _irls(d, _solve_min_norm, np.ones(n), huber_k, reject_k, iterations)
+    n_used = int(np.count_nonzero(inl))
     s2 = float(r2[inl].sum()) / max(2 * n_used - 8, 1)
-    cov = s2 * (np.asarray(np.linalg.inv(normal(inl.astype(float)) + uu), dtype=float) - uu)
+    cov = s2 * (np.asarray(np.linalg.inv(d.normal(inl.astype(float)) + _UU9), dtype=float) - _UU9)
     return MatrixFit(M=m.reshape(3, 3).T.copy(), cov=cov, inliers=inl, n_used=n_used,
                      sigma=float(np.sqrt(s2)))
 
