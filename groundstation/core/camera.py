@@ -247,3 +247,59 @@ def sphere_to_pixel_jacobian(p_frd: ArrayLike, cam: CameraModel) -> Arr:
     uv, _ = sphere_to_pixel(p_frd, cam)
     J = pixel_to_sphere_jacobian(uv, cam)
     return np.asarray(np.linalg.pinv(J), dtype=float)
+
+
+# --- per-camera constants for the per-frame work ------------------------------------------------
+
+
+class SphereProjector:
+    """:func:`sphere_to_pixel` and :func:`pixel_to_sphere` for one camera, with its constants
+    folded once (the mounting and the intrinsics into one 3x3 matrix each way) so that a frame's
+    points cost a few array operations. Distortion-free pinholes take the folded path; other
+    models go through the general functions (same results).
+
+    ``border_px``: pixels closer than this to the image border count as outside.
+    """
+
+    def __init__(self, cam: CameraModel, border_px: float = 0.0) -> None:
+        self.camera = cam
+        self._lo = border_px - 0.5
+        self._hi_u = cam.width_px - 0.5 - border_px
+        self._hi_v = cam.height_px - 0.5 - border_px
+        self._fast = cam.kind is CameraKind.PINHOLE and not any(cam.dist)
+        # rows: h = p_frd @ M gives (fx x + cx z, fy y + cy z, z) of the camera-frame ray
+        self._to_pix = cam.R_frd_cam @ cam.K.T
+        K_inv = np.linalg.inv(cam.K)
+        self._to_ray = (cam.R_frd_cam @ K_inv).T
+        """rows: [u, v, 1] @ this = the (unnormalised) body-frame ray"""
+
+    def project(self, p_frd: Arr) -> tuple[Arr, NDArray[np.bool_]]:
+        """Pixels (N, 2) of unit body-frame directions (N, 3) and the mask of those in front of
+        the camera and inside the image less the border."""
+        if self._fast:
+            h = p_frd @ self._to_pix
+            z = h[:, 2]
+            front = z > 1e-9
+            with np.errstate(divide="ignore", invalid="ignore"):
+                uv = h[:, :2] / z[:, None]
+            uv[~front] = np.nan
+        else:
+            uv, front = sphere_to_pixel(p_frd, self.camera)
+        u, v = uv[:, 0], uv[:, 1]
+        with np.errstate(invalid="ignore"):
+            inside = front & (u >= self._lo) & (u <= self._hi_u) & (v >= self._lo) & (
+                v <= self._hi_v)
+        return uv, inside
+
+    def inside(self, uv: Arr) -> NDArray[np.bool_]:
+        """Finite pixels inside the image less the border."""
+        u, v = uv[:, 0], uv[:, 1]
+        with np.errstate(invalid="ignore"):
+            return (u >= self._lo) & (u <= self._hi_u) & (v >= self._lo) & (v <= self._hi_v)
+
+    def unproject(self, uv: Arr) -> Arr:
+        """Unit body-frame directions (N, 3) of pixels (N, 2)."""
+        if not self._fast:
+            return pixel_to_sphere(uv, self.camera)
+        m = uv @ self._to_ray[:2] + self._to_ray[2]
+        return m / np.sqrt(np.einsum("ij,ij->i", m, m))[:, None]

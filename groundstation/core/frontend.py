@@ -32,7 +32,7 @@ import cv2
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from groundstation.core.camera import CameraModel, pixel_to_sphere, sphere_to_pixel
+from groundstation.core.camera import CameraModel, SphereProjector
 from groundstation.core.flow import derotate_discrete
 from groundstation.core.frames import (
     E3,
@@ -62,6 +62,7 @@ from groundstation.core.pointfit import (
 from groundstation.core.window import cap_points_local
 
 Arr = NDArray[np.float64]
+_EYE = np.eye(3)
 
 __all__ = ["FlowFrontEnd", "FrontEndParams", "FrontEndStats"]
 
@@ -108,6 +109,11 @@ class FlowFrontEnd:
         self.params = params
         self.camera = camera
         self._cap = cap_points_local(params.n_points, params.theta0_rad)
+        self._proj = SphereProjector(camera, params.border_px)
+        n_win = 1 + len(params.extra_zenith_rad)
+        self._wid = np.repeat(np.arange(n_win), params.n_points)
+        """window index of each sampled point"""
+        self._win = (params.lk_win_px, params.lk_win_px)
         self._prev: _Frame | None = None
         self._x_prev_ned: tuple[float, Arr, Arr] | None = None
         """(t, w_ned, axis_ned) of the last measurement's main window, for the prediction"""
@@ -183,21 +189,24 @@ class FlowFrontEnd:
                 axes.append(np.cos(z) * main + np.sin(z) * c)
         return axes
 
-    def _inside(self, uv: Arr, vis: NDArray[np.bool_]) -> NDArray[np.bool_]:
-        b = self.params.border_px
-        cam = self.camera
-        with np.errstate(invalid="ignore"):
-            return vis & (uv[:, 0] >= b - 0.5) & (uv[:, 0] <= cam.width_px - 0.5 - b) & (
-                uv[:, 1] >= b - 0.5) & (uv[:, 1] <= cam.height_px - 0.5 - b)
-
     def _lk(self, f0: _Frame, f1: _Frame, uv0: Arr, guess: Arr,
             levels: int) -> tuple[Arr, NDArray[np.bool_]]:
-        p = self.params
         nxt, st, _ = cv2.calcOpticalFlowPyrLK(
-            f0.image, f1.image, uv0.astype(np.float32), guess.astype(np.float32).copy(),
-            winSize=(p.lk_win_px, p.lk_win_px), maxLevel=levels, criteria=self._criteria,
-            flags=cv2.OPTFLOW_USE_INITIAL_FLOW, minEigThreshold=p.lk_min_eig)
-        return nxt.astype(np.float64), st.ravel().astype(bool)
+            f0.image, f1.image, uv0.astype(np.float32), guess.astype(np.float32),
+            winSize=self._win, maxLevel=levels, criteria=self._criteria,
+            flags=cv2.OPTFLOW_USE_INITIAL_FLOW, minEigThreshold=self.params.lk_min_eig)
+        return nxt.astype(np.float64), st.ravel().view(bool)
+
+    def _track(self, f0: _Frame, f1: _Frame, uv0: Arr, guess: Arr, ok: NDArray[np.bool_],
+               levels: int) -> tuple[Arr, NDArray[np.bool_]]:
+        """LK for the points ``ok`` (NaN and False for the others), in one call."""
+        if ok.all():
+            return self._lk(f0, f1, uv0, guess, levels)
+        uv1 = np.full_like(uv0, np.nan)
+        st = np.zeros(len(uv0), dtype=bool)
+        if ok.any():
+            uv1[ok], st[ok] = self._lk(f0, f1, uv0[ok], guess[ok], levels)
+        return uv1, st
 
     def _levels_for(self, err_px: float) -> int:
         """Pyramid levels for a prediction error: LK at level L converges for ~win/4 * 2^L px."""
@@ -214,89 +223,84 @@ class FlowFrontEnd:
                  axis_ned: ArrayLike | None,
                  course_ned: ArrayLike | None) -> FlowMeasurement | None:
         p = self.params
-        cam = self.camera
+        proj = self._proj
         dt = f1.t_s - f0.t_s
         R01 = R0.T @ R1  # R_b0_b1
         axes = self._axes(R0, axis_ned, course_ned)
-        # 1. cap points around each axis, in the body frame at t0
-        P0_list, uv0_list, win_id, n_vis = [], [], [], []
-        for k, a in enumerate(axes):
-            P = self._cap @ rot_z_to(R0.T @ a).T
-            uv, vis = sphere_to_pixel(P, cam)
-            vis = self._inside(uv, vis)
-            n_vis.append(int(vis.sum()))
-            P0_list.append(P[vis])
-            uv0_list.append(uv[vis])
-            win_id.append(np.full(int(vis.sum()), k))
-        if n_vis[0] < max(p.min_points, p.min_coverage * p.n_points):
+        # 1. cap points around each axis, in the body frame at t0 (all windows at once)
+        n = p.n_points
+        P_all = np.concatenate([self._cap @ rot_z_to(R0.T @ a).T for a in axes])
+        uv_all, vis_all = proj.project(P_all)
+        n_vis = [int(np.count_nonzero(vis_all[k * n:(k + 1) * n])) for k in range(len(axes))]
+        if n_vis[0] < max(p.min_points, p.min_coverage * n):
             self._set(FrontEndStatus.WINDOW_OUTSIDE)
             return None
-        P0 = np.vstack(P0_list)
-        uv0 = np.vstack(uv0_list)
-        wid = np.concatenate(win_id)
+        P0 = P_all[vis_all]
+        uv0 = uv_all[vis_all]
+        wid = self._wid[:len(P_all)][vis_all]
         # 2. prediction: exact rotation plus the previous translational flow
-        trans_b0 = np.zeros_like(P0)
+        trans_b0: Arr | None = None
         if p.predict_translation and self._x_prev_ned is not None:
             t_prev, w_prev_ned, axis_prev_ned = self._x_prev_ned
             if f0.t_s - t_prev <= 2.0 * p.max_dt_s:
                 trans_b0 = translational_flow(P0, R0.T @ axis_prev_ned, R0.T @ w_prev_ned) * dt
-        Q1 = P0 + trans_b0
-        Q1 /= np.linalg.norm(Q1, axis=1, keepdims=True)
-        R_pred = R01 if p.predict_rotation else np.eye(3)
-        uv1_pred, vis1 = sphere_to_pixel(Q1 @ R_pred, cam)  # rows: R_b1_b0 q = q @ R01
-        ok = self._inside(uv1_pred, vis1)
+        if trans_b0 is None:
+            Q1 = P0
+        else:
+            Q1 = P0 + trans_b0
+            Q1 /= np.sqrt(np.einsum("ij,ij->i", Q1, Q1))[:, None]
+        R_pred = R01 if p.predict_rotation else _EYE
+        uv1_pred, ok = proj.project(Q1 @ R_pred)  # rows: R_b1_b0 q = q @ R01
         levels = self._levels_for(self.stats.last_prediction_error_px)
-        uv1 = np.full_like(uv0, np.nan)
-        st = np.zeros(len(uv0), dtype=bool)
-        if ok.any():
-            uv1[ok], st[ok] = self._lk(f0, f1, uv0[ok], uv1_pred[ok], levels)
-        if ok.any() and levels < p.lk_levels and st[ok].mean() < 0.5:
+        uv1, st = self._track(f0, f1, uv0, uv1_pred, ok, levels)
+        if levels < p.lk_levels and ok.any() and np.count_nonzero(st[ok]) < 0.5 * np.count_nonzero(
+                ok):
             self.stats.retries += 1
             levels = p.lk_levels
-            uv1[ok], st[ok] = self._lk(f0, f1, uv0[ok], uv1_pred[ok], levels)
-        lk_failed = int((ok & ~st).sum())
-        good = ok & st & self._inside(uv1, np.asarray(np.isfinite(uv1).all(axis=1), dtype=bool))
-        if good.any():
-            d = uv1[good] - uv1_pred[good]
-            e = np.sqrt(np.einsum("ij,ij->i", d, d))
+            uv1, st = self._track(f0, f1, uv0, uv1_pred, ok, levels)
+        lk_failed = int(np.count_nonzero(ok & ~st))
+        good = ok & st & proj.inside(uv1)  # NaN pixels are not inside
+        idx = np.flatnonzero(good)
+        if len(idx):
+            d = uv1[idx] - uv1_pred[idx]
+            e = np.einsum("ij,ij->i", d, d)
             k = int(0.9 * (len(e) - 1))
-            self.stats.last_prediction_error_px = float(np.partition(e, k)[k])
+            self.stats.last_prediction_error_px = float(np.sqrt(np.partition(e, k)[k]))
         self.stats.last_levels = levels
         # 3. forward-backward check from the inverse prediction
-        P1 = np.full_like(P0, np.nan)
-        if good.any():
-            P1[good] = pixel_to_sphere(uv1[good], cam)
+        P1_good = proj.unproject(uv1[idx])
         fb_rejected = 0
-        if p.fb_check and good.any():
-            idx = np.flatnonzero(good)
-            back = P1[idx] @ R_pred.T - trans_b0[idx]  # rows: R_b0_b1 p1, minus the translation
-            back /= np.linalg.norm(back, axis=1, keepdims=True)
-            uvb_pred, visb = sphere_to_pixel(back, cam)
-            okb = self._inside(uvb_pred, visb)
+        if p.fb_check and len(idx):
+            back = P1_good @ R_pred.T  # rows: R_b0_b1 p1
+            if trans_b0 is not None:
+                back -= trans_b0[idx]  # minus the translation
+                back /= np.sqrt(np.einsum("ij,ij->i", back, back))[:, None]
+            uvb_pred, okb = proj.project(back)
             back_levels = self._levels_for(self.stats.last_prediction_error_px)
-            uvb = np.full((len(idx), 2), np.nan)
-            stb = np.zeros(len(idx), dtype=bool)
-            if okb.any():
-                uvb[okb], stb[okb] = self._lk(f1, f0, uv1[idx[okb]], uvb_pred[okb],
-                                              back_levels)
+            uvb, stb = self._track(f1, f0, uv1[idx], uvb_pred, okb, back_levels)
+            db = uvb - uv0[idx]
             with np.errstate(invalid="ignore"):
-                fb_ok = okb & stb & (np.linalg.norm(uvb - uv0[idx], axis=1) <= p.fb_max_px)
-            fb_rejected = int((~fb_ok).sum())
-            good[idx[~fb_ok]] = False
+                fb_ok = okb & stb & (np.einsum("ij,ij->i", db, db) <= p.fb_max_px ** 2)
+            fb_rejected = int(len(fb_ok) - np.count_nonzero(fb_ok))
+            if fb_rejected:
+                idx, P1_good = idx[fb_ok], P1_good[fb_ok]
         # 4. de-rotation into the mid-rotation frame
-        gi = np.flatnonzero(good)
+        gi = idx
         if len(gi) < p.min_points:
             self._set(FrontEndStatus.TOO_FEW_POINTS)
             return None
-        Pm, Fm, Rm = derotate_discrete(P0[gi], P1[gi], R0, R1, dt)
-        omega_img = so3_log(kabsch(P1[gi], P0[gi])) / dt
+        P0_good = P0[gi]
+        Pm, Fm, Rm = derotate_discrete(P0_good, P1_good, R0, R1, dt)
+        omega_img = so3_log(kabsch(P1_good, P0_good)) / dt
         omega_hist = so3_log(R01) / dt
         # 5. fits per window
         windows: list[WindowFlow] = []
         inl_all = np.zeros(len(gi), dtype=bool)
+        wid_g = wid[gi]
         for k, a in enumerate(axes):
-            sel = np.flatnonzero(wid[gi] == k)
-            wf = self._fit_window(k, a, Pm[sel], Fm[sel], Rm, course_ned, R0, n_vis[k], len(sel))
+            sel = np.flatnonzero(wid_g == k) if len(axes) > 1 else None
+            Pk, Fk = (Pm, Fm) if sel is None else (Pm[sel], Fm[sel])
+            wf = self._fit_window(a, Pk, Fk, Rm, course_ned, R0, n_vis[k], len(Pk))
             if wf is None:
                 if k == 0:
                     self._set(FrontEndStatus.TOO_FEW_POINTS)
@@ -304,21 +308,24 @@ class FlowFrontEnd:
                 continue
             window, inl = wf
             windows.append(window)
-            inl_all[sel[inl]] = True
+            if sel is None:
+                inl_all = inl
+            else:
+                inl_all[sel[inl]] = True
+        n_inl = int(np.count_nonzero(inl_all))
+        all_in = n_inl == len(inl_all)
+        Pi, Fi = (Pm, Fm) if all_in else (Pm[inl_all], Fm[inl_all])
         M_ned = M_cov = None
-        if p.fit_matrix and inl_all.sum() >= max(p.min_points, 16):
-            sel = np.flatnonzero(inl_all)
+        if p.fit_matrix and n_inl >= max(p.min_points, 16):
             # the window fits already removed the outliers: one re-weighting is enough here
-            mf = fit_flow_matrix(Pm[sel], Fm[sel], huber_k=p.huber_k, reject_k=p.reject_k,
-                                 iterations=2)
+            mf = fit_flow_matrix(Pi, Fi, huber_k=p.huber_k, reject_k=p.reject_k, iterations=2)
             if mf.n_used >= 16 and np.all(np.isfinite(mf.M)):
                 M_ned = Rm @ mf.M @ Rm.T
                 M_cov = rotate_matrix_cov(Rm, mf.cov)
         n_fit = n_cov = v_used = None
         if v_ned is not None:
             v_used = np.asarray(v_ned, dtype=float)
-            sel = np.flatnonzero(inl_all)
-            nf = fit_plane_normal_fast(Pm[sel], Fm[sel], Rm.T @ v_used, huber_k=p.huber_k,
+            nf = fit_plane_normal_fast(Pi, Fi, Rm.T @ v_used, huber_k=p.huber_k,
                                        reject_k=p.reject_k, iterations=p.irls_iterations)
             if np.all(np.isfinite(nf.x)):
                 n_fit, n_cov = Rm @ nf.x, Rm @ nf.cov @ Rm.T
@@ -331,7 +338,7 @@ class FlowFrontEnd:
             v_ned_used=v_used, fb_rejected=fb_rejected, lk_failed=lk_failed, seq0=f0.seq,
             seq1=f1.seq)
 
-    def _fit_window(self, k: int, axis_ned: Arr, P: Arr, F: Arr, Rm: Arr,
+    def _fit_window(self, axis_ned: Arr, P: Arr, F: Arr, Rm: Arr,
                     course_ned: ArrayLike | None, R0: Arr, n_visible: int,
                     n_tracked: int) -> tuple[WindowFlow, NDArray[np.bool_]] | None:
         p = self.params
