@@ -11,6 +11,8 @@ The paper's orientation matrix R (eq. 1-4, "from B to I") is ``R_ned_frd``; its 
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
@@ -191,34 +193,37 @@ def tilt_of(R: ArrayLike) -> float:
 
 
 def so3_exp(rotvec: ArrayLike) -> Mat:
-    """Rodrigues: rotation by angle |r| about r/|r|; exact solution of eq. (3) over dt with r = Omega dt."""
-    r = np.asarray(rotvec, dtype=float)
-    theta = float(np.linalg.norm(r))
-    K = skew(r)
+    """Rodrigues: rotation by angle |r| about r/|r|; exact solution of eq. (3) over dt with r = Omega dt.
+
+    ``I + a K + b K²`` with ``K = [r]x``, written out on Python floats (this runs a few times per
+    frame and per telemetry sample)."""
+    x, y, z = np.asarray(rotvec, dtype=float).tolist()
+    theta = math.sqrt(x * x + y * y + z * z)
     if theta < 1e-8:
-        return np.eye(3) + K + 0.5 * K @ K
-    return (
-        np.eye(3)
-        + (np.sin(theta) / theta) * K
-        + ((1.0 - np.cos(theta)) / (theta * theta)) * K @ K
-    )
+        a, b = 1.0, 0.5
+    else:
+        a, b = math.sin(theta) / theta, (1.0 - math.cos(theta)) / (theta * theta)
+    xy, xz, yz = b * x * y, b * x * z, b * y * z
+    return np.array([[1.0 - b * (y * y + z * z), xy - a * z, xz + a * y],
+                     [xy + a * z, 1.0 - b * (x * x + z * z), yz - a * x],
+                     [xz - a * y, yz + a * x, 1.0 - b * (x * x + y * y)]])
 
 
 def so3_log(R: ArrayLike) -> Vec:
     """Rotation vector of ``R`` (inverse of :func:`so3_exp`), angle in [0, pi]."""
     m = np.asarray(R, dtype=float)
-    cos_t = np.clip((np.trace(m) - 1.0) / 2.0, -1.0, 1.0)
-    theta = float(np.arccos(cos_t))
+    (m00, m01, m02), (m10, m11, m12), (m20, m21, m22) = m.tolist()
+    cos_t = min(max((m00 + m11 + m22 - 1.0) / 2.0, -1.0), 1.0)
+    theta = math.acos(cos_t)
     if theta < 1e-8:
-        return unskew(m)
+        return 0.5 * np.array([m21 - m12, m02 - m20, m10 - m01])
     if np.pi - theta < 1e-6:
         # near pi: axis from the symmetric part
         B = (m + np.eye(3)) / 2.0
         axis = normalize(B[:, int(np.argmax(np.diag(B)))])
         return theta * axis
-    return theta / (2.0 * np.sin(theta)) * np.array(
-        [m[2, 1] - m[1, 2], m[0, 2] - m[2, 0], m[1, 0] - m[0, 1]]
-    )
+    k = theta / (2.0 * math.sin(theta))
+    return np.array([k * (m21 - m12), k * (m02 - m20), k * (m10 - m01)])
 
 
 def quat_from_rotvec(rotvec: ArrayLike) -> Vec:
