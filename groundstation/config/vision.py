@@ -73,6 +73,9 @@ class FrontEndConfig:
     lk_epsilon_px: float = param(0.01, lo=1e-4, hi=1.0, unit="px")
     fb_check: bool = param(True, doc="forward-backward consistency check")
     fb_max_px: float = param(0.5, lo=0.01, hi=20.0, unit="px")
+    fb_fraction: float = param(0.25, lo=0.01, hi=1.0,
+                               doc="fraction of the tracked points checked: those LK matched "
+                                   "worst (1 = every point)")
     predict_translation: bool = param(True, doc="add the last translational flow to the prediction")
     min_points: int = param(24, lo=6, hi=4096, doc="fewest inliers for a window result")
     max_dt_s: float = param(0.25, lo=0.01, hi=5.0, unit="s",
@@ -89,6 +92,7 @@ class FrontEndConfig:
             lk_win_px=self.lk_win_px, lk_levels=self.lk_levels,
             adaptive_levels=self.adaptive_levels, lk_iterations=self.lk_iterations,
             lk_epsilon_px=self.lk_epsilon_px, fb_check=self.fb_check, fb_max_px=self.fb_max_px,
+            fb_fraction=self.fb_fraction,
             predict_translation=self.predict_translation, min_points=self.min_points,
             max_dt_s=self.max_dt_s, huber_k=self.huber_k, reject_k=self.reject_k,
             irls_iterations=self.irls_iterations)

@@ -8,8 +8,9 @@ For each new frame (time of capture passed in) and the previous one:
 2. their positions in the second frame predicted from the exact relative rotation between the two
    capture times (interpolated attitude history) plus the previous translational flow, and tracked
    with ``cv2.calcOpticalFlowPyrLK`` started there (``OPTFLOW_USE_INITIAL_FLOW``);
-3. a forward-backward check: each tracked point is tracked back from the inverse prediction and
-   kept when it returns within ``fb_max_px`` of where it started;
+3. a forward-backward check: the worst-matched tracked points (``fb_fraction`` of them, ranked
+   by LK's patch error) are tracked back from the inverse prediction and kept when they return
+   within ``fb_max_px`` of where they started;
 4. conversion to the sphere and de-rotation by the relative rotation (``derotate_discrete``: both
    observations in the mid-rotation body frame, no Omega×p linearisation);
 5. per window the robust point-wise fit of eq. (7) (``fit_translational_flow``, unbiased on partial
@@ -53,6 +54,7 @@ from groundstation.core.pointfit import (
     fit_flow_matrix,
     fit_plane_normal_fast,
     fit_translational_flow_fast,
+    inv3,
     kabsch,
     rotate_matrix_cov,
     sym_sum,
@@ -190,23 +192,25 @@ class FlowFrontEnd:
         return axes
 
     def _lk(self, f0: _Frame, f1: _Frame, uv0: Arr, guess: Arr,
-            levels: int) -> tuple[Arr, NDArray[np.bool_]]:
-        nxt, st, _ = cv2.calcOpticalFlowPyrLK(
+            levels: int) -> tuple[Arr, NDArray[np.bool_], NDArray[np.float32]]:
+        nxt, st, err = cv2.calcOpticalFlowPyrLK(
             f0.image, f1.image, uv0.astype(np.float32), guess.astype(np.float32),
             winSize=self._win, maxLevel=levels, criteria=self._criteria,
             flags=cv2.OPTFLOW_USE_INITIAL_FLOW, minEigThreshold=self.params.lk_min_eig)
-        return nxt.astype(np.float64), st.ravel().view(bool)
+        return nxt.astype(np.float64), st.ravel().view(bool), err.ravel()
 
     def _track(self, f0: _Frame, f1: _Frame, uv0: Arr, guess: Arr, ok: NDArray[np.bool_],
-               levels: int) -> tuple[Arr, NDArray[np.bool_]]:
-        """LK for the points ``ok`` (NaN and False for the others), in one call."""
+               levels: int) -> tuple[Arr, NDArray[np.bool_], NDArray[np.float32]]:
+        """LK for the points ``ok`` (NaN, False and inf for the others), in one call: new
+        positions, status and patch error (mean absolute grey difference)."""
         if ok.all():
             return self._lk(f0, f1, uv0, guess, levels)
         uv1 = np.full_like(uv0, np.nan)
         st = np.zeros(len(uv0), dtype=bool)
+        err = np.full(len(uv0), np.inf, dtype=np.float32)
         if ok.any():
-            uv1[ok], st[ok] = self._lk(f0, f1, uv0[ok], guess[ok], levels)
-        return uv1, st
+            uv1[ok], st[ok], err[ok] = self._lk(f0, f1, uv0[ok], guess[ok], levels)
+        return uv1, st, err
 
     def _levels_for(self, err_px: float) -> int:
         """Pyramid levels for a prediction error: LK at level L converges for ~win/4 * 2^L px."""
@@ -252,12 +256,12 @@ class FlowFrontEnd:
         R_pred = R01 if p.predict_rotation else _EYE
         uv1_pred, ok = proj.project(Q1 @ R_pred)  # rows: R_b1_b0 q = q @ R01
         levels = self._levels_for(self.stats.last_prediction_error_px)
-        uv1, st = self._track(f0, f1, uv0, uv1_pred, ok, levels)
+        uv1, st, err = self._track(f0, f1, uv0, uv1_pred, ok, levels)
         if levels < p.lk_levels and ok.any() and np.count_nonzero(st[ok]) < 0.5 * np.count_nonzero(
                 ok):
             self.stats.retries += 1
             levels = p.lk_levels
-            uv1, st = self._track(f0, f1, uv0, uv1_pred, ok, levels)
+            uv1, st, err = self._track(f0, f1, uv0, uv1_pred, ok, levels)
         lk_failed = int(np.count_nonzero(ok & ~st))
         good = ok & st & proj.inside(uv1)  # NaN pixels are not inside
         idx = np.flatnonzero(good)
@@ -267,23 +271,29 @@ class FlowFrontEnd:
             k = int(0.9 * (len(e) - 1))
             self.stats.last_prediction_error_px = float(np.sqrt(np.partition(e, k)[k]))
         self.stats.last_levels = levels
-        # 3. forward-backward check from the inverse prediction
+        # 3. forward-backward check from the inverse prediction, on the worst-matched points
         P1_good = proj.unproject(uv1[idx])
         fb_rejected = 0
         if p.fb_check and len(idx):
-            back = P1_good @ R_pred.T  # rows: R_b0_b1 p1
+            n_back = int(np.ceil(p.fb_fraction * len(idx)))
+            jb = (np.arange(len(idx)) if n_back >= len(idx)
+                  else np.argpartition(err[idx], len(idx) - n_back)[len(idx) - n_back:])
+            ib = idx[jb]
+            back = P1_good[jb] @ R_pred.T  # rows: R_b0_b1 p1
             if trans_b0 is not None:
-                back -= trans_b0[idx]  # minus the translation
+                back -= trans_b0[ib]  # minus the translation
                 back /= np.sqrt(np.einsum("ij,ij->i", back, back))[:, None]
             uvb_pred, okb = proj.project(back)
             back_levels = self._levels_for(self.stats.last_prediction_error_px)
-            uvb, stb = self._track(f1, f0, uv1[idx], uvb_pred, okb, back_levels)
-            db = uvb - uv0[idx]
+            uvb, stb, _ = self._track(f1, f0, uv1[ib], uvb_pred, okb, back_levels)
+            db = uvb - uv0[ib]
             with np.errstate(invalid="ignore"):
                 fb_ok = okb & stb & (np.einsum("ij,ij->i", db, db) <= p.fb_max_px ** 2)
             fb_rejected = int(len(fb_ok) - np.count_nonzero(fb_ok))
             if fb_rejected:
-                idx, P1_good = idx[fb_ok], P1_good[fb_ok]
+                keep = np.ones(len(idx), dtype=bool)
+                keep[jb[~fb_ok]] = False
+                idx, P1_good = idx[keep], P1_good[keep]
         # 4. de-rotation into the mid-rotation frame
         gi = idx
         if len(gi) < p.min_points:
@@ -351,22 +361,25 @@ class FlowFrontEnd:
         inl = fit.inliers
         if fit.n_used < p.min_points or not np.all(np.isfinite(fit.x)):
             return None
-        Pi_, Fi = P[inl], F[inl]
+        Pi_, Fi = (P, F) if fit.n_used == len(P) else (P[inl], F[inl])
         est = p.estimator
         G, A = window_gains(Pi_, eta_b, est, p.fit_weighting)  # type: ignore[arg-type]
         # eq. (10) with the moments summed over the same points: x = -Λ⁻¹ Σ pdot_i,
         # Λ = Σ <p_i, eta_hat> pi_i (uniform area weights cancel)
         Lam = A if est is FlowEstimator.EQ10 else sym_sum(Pi_, Pi_ @ eta_b)
-        x_eq10 = -np.linalg.solve(Lam, Fi.sum(axis=0))
+        Lam_inv = inv3(Lam)
+        if Lam_inv is None:
+            Lam_inv = np.linalg.pinv(Lam)
+        x_eq10 = -(Lam_inv @ Fi.sum(axis=0))
         if est is FlowEstimator.LSQ:
             x_b, cov_b = fit.x, fit.cov
         else:
             x_b = x_eq10
-            Lam_inv = np.linalg.inv(Lam)
             cov_b = fit.sigma**2 * Lam_inv @ sym_sum(Pi_, np.ones(len(Pi_))) @ Lam_inv.T
-        # the gain tensor in NED: w_ned = (1/d) Σ_j eta'_j G_ned[j] v_ned
-        Gb = np.einsum("kj,jab->kab", Rm, G)  # G_b for eta'_ned: Σ_k (Rᵀ eta')_k G_k
-        G_ned = np.einsum("ia,kab,jb->kij", Rm, Gb, Rm)
+        # the gain tensor in NED: w_ned = (1/d) Σ_j eta'_j G_ned[j] v_ned, with
+        # G_b[k] = Σ_j R[k, j] G[j] for eta'_ned (Σ_k (Rᵀ eta')_k G_k) and G_ned[k] = R G_b[k] Rᵀ
+        Gb = (Rm @ G.reshape(3, 9)).reshape(3, 3, 3)
+        G_ned = Rm @ Gb @ Rm.T
         heading = R0[:, 0] if course_ned is None else np.asarray(course_ned, dtype=float)
         window = WindowFlow(
             direction_ned=axis_ned.copy(),

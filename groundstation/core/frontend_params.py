@@ -34,6 +34,12 @@ class FrontEndParams:
     lk_min_eig: float = 1e-4
     fb_check: bool = True
     fb_max_px: float = 0.5
+    fb_fraction: float = 0.25
+    """fraction of the tracked points tracked back: those whose forward track matched worst
+    (largest patch error from LK); the others are taken as tracked. 1 = every point. In the
+    benchmark flights the full check rejects no point, and what it rejects elsewhere (occlusions,
+    texture that changed) is what the patch error ranks first; the backward pass is half the LK
+    time, so a quarter of it saves over a third of the tracking"""
     border_px: float = 2.0
     """points closer than this to the image border are not tracked"""
     predict_translation: bool = True
@@ -58,5 +64,7 @@ class FrontEndParams:
         if self.fit_weighting not in ("eq10", "uniform"):
             raise ValueError(
                 f"fit_weighting must be 'eq10' or 'uniform', got {self.fit_weighting!r}")
+        if not 0.0 < self.fb_fraction <= 1.0:
+            raise ValueError(f"fb_fraction must be in (0, 1], got {self.fb_fraction}")
         if self.n_points < 8 or self.lk_win_px < 5 or not 0 <= self.lk_levels <= 6:
             raise ValueError("n_points >= 8, lk_win_px >= 5 and lk_levels in [0, 6] required")
