@@ -84,8 +84,8 @@ class _Handler(BaseHTTPRequestHandler):
                 if jpg is None:
                     continue
                 last = seq
-                head = (f"--{BOUNDARY}\r\nContent-Type: image/jpeg\r\n"
-                        f"Content-Length: {len(jpg)}\r\n\r\n").encode()
+                length = f"Content-Length: {len(jpg)}\r\n" if owner.content_length else ""
+                head = f"--{BOUNDARY}\r\nContent-Type: image/jpeg\r\n{length}\r\n".encode()
                 self.wfile.write(head + jpg + b"\r\n")
                 self.wfile.flush()
                 owner._sent(len(jpg))
@@ -99,8 +99,12 @@ class MjpegServer:
     """Serves published frames as an MJPEG stream on ``http://host:port/video.mjpg``."""
 
     def __init__(self, host: str = "127.0.0.1", port: int = 0, *, quality: int = 90,
-                 path: str = "/video.mjpg", sndbuf_bytes: int = 65536) -> None:
+                 path: str = "/video.mjpg", sndbuf_bytes: int = 65536,
+                 content_length: bool = True) -> None:
         self.quality = int(quality)
+        self.content_length = content_length
+        """send each part's Content-Length (some cameras do not: the reader then scans for the
+        boundary)"""
         self.path = path
         self.sndbuf_bytes = sndbuf_bytes
         self.stopped = False
@@ -136,9 +140,14 @@ class MjpegServer:
         if not ok:
             log.warning("JPEG encoding failed for a frame of shape %s", np.shape(image))
             return
+        self.publish_jpeg(buf.tobytes())
+
+    def publish_jpeg(self, jpg: bytes) -> None:
+        """Send these bytes as the next part, as they are (a camera's own JPEG, or a broken one
+        in the tests)."""
         with self._cond:
             self._seq += 1
-            self._jpg = buf.tobytes()
+            self._jpg = bytes(jpg)
             self._t_pub = time.monotonic()
             self.frames_published += 1
             self._cond.notify_all()
