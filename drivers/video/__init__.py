@@ -1,14 +1,9 @@
-"""Video sources (OpenCV VideoCapture) and recording."""
+"""Video sources: OpenCV VideoCapture (devices, files, RTSP) and MJPEG over HTTP read directly."""
 
-from drivers.video.recorder import RecordedFrame, VideoRecorder, read_recording, sidecar_path
 from drivers.video.source import OpenCvVideoSource, SourceKind, classify_source
 
 __all__ = [
     "OpenCvVideoSource",
-    "RecordedFrame",
     "SourceKind",
-    "VideoRecorder",
     "classify_source",
-    "read_recording",
-    "sidecar_path",
 ]

@@ -1,10 +1,14 @@
 """OpenCV video source: camera device, file, or network stream (RTSP/HTTP/UDP) in its own thread.
 
-Implements :class:`groundstation.ports.VideoSource`. A reader thread calls ``VideoCapture.read``
-continuously and stamps each frame on arrival with the injected ground clock; only the newest frame
-is kept (latest-frame policy: nothing queues up, a slow consumer sees sequence gaps). Health: fps
-over the last two seconds, frames dropped (decode failures and frames replaced before anyone took
-them), stalls (gaps longer than ``stall_s``), reconnections. After a loss (read failures or a read
+Implements :class:`groundstation.ports.VideoSource`. A reader thread reads frames continuously and
+stamps each on arrival with the injected ground clock; only the newest frame is kept (latest-frame
+policy: nothing queues up, a slow consumer sees sequence gaps). An ``http(s)`` URL serving MJPEG
+(``multipart/x-mixed-replace``) is read by :mod:`drivers.video.mjpeg_http`: arrival is stamped when
+a JPEG's last byte arrives and the decoding is timed apart (``VideoFrame.decode_s``); a corrupt
+JPEG is dropped. Devices, files, RTSP and other streams go through ``cv2.VideoCapture.read``
+(arrival after decoding, ``decode_s`` 0). Health: fps over the last two seconds, frames dropped
+(decode failures, corrupt JPEGs and frames replaced before anyone took them), stalls (gaps longer
+than ``stall_s``), reconnections. After a loss (read failures or a read
 blocked longer than ``read_timeout_s``) the source reopens with a doubling back-off, up to
 ``reconnect_attempts`` times; then :meth:`wait` and :meth:`latest` raise
 :class:`~groundstation.ports.VideoLost`. Files play at their frame rate by default, once or looped.
@@ -22,7 +26,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from drivers.video.recorder import VideoRecorder
+from drivers.video.mjpeg_http import MjpegError, MjpegHttpReader, is_http, open_mjpeg
 from groundstation.config.vision import VideoConfig
 from groundstation.ports import Clock, VideoFrame, VideoHealth, VideoLost
 
@@ -86,8 +90,9 @@ class OpenCvVideoSource:
         self._lost: str | None = None
         self._finished = False
         self._t_started: float | None = None
-        self._recorder: VideoRecorder | None = None
-        self._record_latency_s: float | None = None
+        self._reader: MjpegHttpReader | None = None
+        self.corrupt = 0
+        """corrupt JPEGs dropped (also counted in ``health().dropped``)"""
         self.last_error = ""
         self.frame_size: tuple[int, int] | None = None
         """(width, height) of the frames delivered"""
@@ -105,11 +110,13 @@ class OpenCvVideoSource:
 
     def stop(self) -> None:
         self._stop.set()
+        reader = self._reader
+        if reader is not None:
+            reader.close()  # unblocks a read waiting for the network
         t = self._thread
         if t is not None:
             t.join(timeout=self.config.read_timeout_s + self.config.open_timeout_s + 2.0)
             self._thread = None
-        self.stop_recording()
         with self._cond:
             self._connected = False
             self._cond.notify_all()
@@ -129,24 +136,6 @@ class OpenCvVideoSource:
     def finished(self) -> bool:
         """A file source reached its end (and does not loop)."""
         return self._finished
-
-    # --- recording --------------------------------------------------------------------------------
-
-    def start_recording(self, path: str | Path, latency_s: float | None = None) -> VideoRecorder:
-        """Record every frame read from now on (capture time = arrival - ``latency_s``)."""
-        rec = VideoRecorder(path, fps=self.nominal_fps or 25.0, fourcc=self.config.record_fourcc)
-        with self._cond:
-            old, self._recorder = self._recorder, rec
-            self._record_latency_s = latency_s
-        if old is not None:
-            old.close()
-        return rec
-
-    def stop_recording(self) -> None:
-        with self._cond:
-            rec, self._recorder = self._recorder, None
-        if rec is not None:
-            rec.close()
 
     # --- consumer side
     # ------------------------------------------------------------------------------
@@ -199,8 +188,20 @@ class OpenCvVideoSource:
     # --- reader thread
     # ------------------------------------------------------------------------------
 
-    def _open(self) -> cv2.VideoCapture | None:
+    def _open(self) -> cv2.VideoCapture | MjpegHttpReader | None:
         c = self.config
+        if self.kind is SourceKind.STREAM and is_http(str(self._arg)):
+            try:
+                reader = open_mjpeg(str(self._arg), self._clock, grey=c.grey,
+                                    open_timeout_s=c.open_timeout_s,
+                                    read_timeout_s=c.read_timeout_s)
+            except MjpegError as exc:
+                self.last_error = str(exc)
+                return None
+            if reader is not None:
+                self.nominal_fps = 25.0  # the multipart stream does not say
+                return reader
+            # not a multipart stream (a video file over HTTP, say): FFmpeg opens it
         params = [cv2.CAP_PROP_OPEN_TIMEOUT_MSEC, int(c.open_timeout_s * 1000),
                   cv2.CAP_PROP_READ_TIMEOUT_MSEC, int(c.read_timeout_s * 1000)]
         try:
@@ -250,8 +251,16 @@ class OpenCvVideoSource:
             delay = self.config.reconnect_delay_s
             with self._cond:
                 self._connected = True
-            ended = self._read_loop(cap)
-            cap.release()
+            if isinstance(cap, MjpegHttpReader):
+                self._reader = cap
+                if self._stop.is_set():  # stop() ran before the reader was known
+                    cap.close()
+                ended = self._read_mjpeg(cap)
+                self._reader = None
+                cap.close()
+            else:
+                ended = self._read_loop(cap)
+                cap.release()
             with self._cond:
                 self._connected = False
                 if ended:  # the end of a file
@@ -307,8 +316,32 @@ class OpenCvVideoSource:
             self._publish(np.ascontiguousarray(img))
         return False
 
-    def _publish(self, img: np.ndarray) -> None:
-        now = self._clock.now()
+    def _read_mjpeg(self, reader: MjpegHttpReader) -> bool:
+        """Read parts until stop or loss (False); corrupt JPEGs are dropped and counted."""
+        while not self._stop.is_set():
+            try:
+                part = reader.read()
+            except MjpegError as exc:
+                self.last_error = str(exc)
+                return False
+            if part.image is None:
+                with self._cond:
+                    self._dropped += 1
+                    self.corrupt += 1
+                self.last_error = part.why
+                log.debug("video source %s: %s (%d bytes) dropped", self.source, part.why,
+                          part.n_bytes)
+                continue
+            img = part.image
+            if self.config.grey and img.ndim == 3:
+                img = cv2.cvtColor(img, cv2.COLOR_BGR2GRAY)
+            self._publish(np.ascontiguousarray(img), part.t_recv_s, part.decode_s)
+        return False
+
+    def _publish(self, img: np.ndarray, t_recv_s: float | None = None,
+                 decode_s: float = 0.0) -> None:
+        """Make ``img`` the newest frame; arrival ``t_recv_s`` (default now)."""
+        now = self._clock.now() if t_recv_s is None else t_recv_s
         with self._cond:
             gap = now - self._arrivals[-1] if self._arrivals else 0.0
             if gap > self.config.stall_s and not self._in_stall:
@@ -317,17 +350,10 @@ class OpenCvVideoSource:
             if not self._taken:
                 self._dropped += 1  # replaced before anyone took it
             self._seq += 1
-            frame = VideoFrame(seq=self._seq, t_recv_s=now, image=img)
+            frame = VideoFrame(seq=self._seq, t_recv_s=now, image=img, decode_s=decode_s)
             self._frame = frame
             self._taken = False
             self._frames += 1
             self._arrivals.append(now)
             self.frame_size = (img.shape[1], img.shape[0])
-            rec, lat = self._recorder, self._record_latency_s
             self._cond.notify_all()
-        if rec is not None:
-            try:
-                rec.write(frame, None if lat is None else now - lat)
-            except OSError as exc:
-                self.last_error = f"recording failed: {exc}"
-                self.stop_recording()

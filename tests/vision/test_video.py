@@ -1,8 +1,7 @@
-"""OpenCV video source over real transports: a video file and MJPEG over HTTP on loopback."""
+"""The video source over real transports: a video file and MJPEG over HTTP on loopback."""
 
 from __future__ import annotations
 
-import shutil
 import socket
 import threading
 import time
@@ -12,8 +11,8 @@ import numpy as np
 import pytest
 
 from drivers.sim.mjpeg import MjpegServer
-from drivers.video import OpenCvVideoSource, SourceKind, classify_source, read_recording
-from drivers.video.recorder import VideoRecorder
+from drivers.video import OpenCvVideoSource, SourceKind, classify_source
+from drivers.video.mjpeg_http import open_mjpeg
 from groundstation.config.vision import VideoConfig
 from groundstation.ports import VideoFrame, VideoLost
 
@@ -218,39 +217,78 @@ def test_gives_up_with_videolost_after_its_reconnection_attempts():
         src.stop()
 
 
-def test_recording_is_lossless_with_capture_and_arrival_times(tmp_path):
-    path = tmp_path / "clip.avi"
-    _write_file(path, 30, fourcc="FFV1")
-    src = OpenCvVideoSource(str(path), OffsetClock(), VideoConfig(file_realtime=False))
-    rec = src.start_recording(tmp_path / "rec" / "video.mkv", latency_s=0.08)
+# --- MJPEG over HTTP read by the source itself (drivers/video/mjpeg_http.py) -----------------------
+
+
+class PerfClock:
+    """The ground clock on the perf counter, to compare arrival stamps with decode durations."""
+
+    def now(self) -> float:
+        return time.perf_counter()
+
+    def sleep(self, dt_s: float) -> None:
+        time.sleep(max(dt_s, 0.0))
+
+
+def _jpeg(i: int) -> bytes:
+    ok, buf = cv2.imencode(".jpg", _pattern(i), [cv2.IMWRITE_JPEG_QUALITY, 95])
+    assert ok
+    return buf.tobytes()
+
+
+@pytest.mark.parametrize("content_length", [True, False])
+def test_mjpeg_reader_stamps_arrival_before_decoding_and_times_the_decoding(content_length):
+    server = MjpegServer(quality=95, content_length=content_length)
+    try:
+        reader = open_mjpeg(server.url, PerfClock(), grey=True, open_timeout_s=2.0,
+                            read_timeout_s=2.0)
+        assert reader is not None
+        try:
+            for i in range(5):
+                server.publish_jpeg(_jpeg(i))
+                part = reader.read()
+                t_after = time.perf_counter()
+                assert part.image is not None and part.image.shape == (H, W)  # grey, decoded
+                assert _index_of(part.image) == i
+                assert 0.0 < part.decode_s < 0.5
+                # stamped when the bytes were in, before the decoding that followed
+                assert part.t_recv_s <= t_after - part.decode_s + 1e-4
+                assert part.n_bytes == len(_jpeg(i))
+        finally:
+            reader.close()
+    finally:
+        server.stop()
+
+
+def test_mjpeg_source_fills_decode_time_and_drops_truncated_and_corrupt_jpegs():
+    server = MjpegServer(quality=95)
+    src = OpenCvVideoSource(server.url, OffsetClock(), VideoConfig(read_timeout_s=2.0))
     src.start()
-    deadline = time.monotonic() + 20
-    while not src.finished and time.monotonic() < deadline:
-        time.sleep(0.05)
-    src.stop()
-    assert rec.frames_written == 30
-    frames = list(read_recording(tmp_path / "rec" / "video.mkv"))
-    assert len(frames) == 30
-    for i, fr in enumerate(frames):
-        assert fr.index == i and fr.seq == i
-        assert np.array_equal(fr.image, _pattern(i))  # FFV1: the exact pixels
-        assert fr.t_capture_s == pytest.approx(fr.t_recv_s - 0.08, abs=1e-9)
+    got: list[VideoFrame] = []
 
+    def send(data: bytes, until) -> None:
+        deadline = time.monotonic() + 10.0
+        while not until() and time.monotonic() < deadline:
+            server.publish_jpeg(data)  # again, in case the client connected after it was sent
+            f = src.wait(got[-1].seq if got else -1, timeout_s=0.2)
+            if f is not None:
+                got.append(f)
+        assert until(), "the source never reported the part"
 
-def test_a_recording_cut_short_stays_readable(tmp_path):
-    rec = VideoRecorder(tmp_path / "video.mkv", fps=25.0)
-    for i in range(40):
-        rec.write(VideoFrame(i, 100.0 + 0.04 * i, _pattern(i)), 100.0 + 0.04 * i - 0.1)
-    # the state a kill -9 leaves: the files as they are on disk before close()
-    shutil.copy(tmp_path / "video.mkv", tmp_path / "cut.mkv")
-    shutil.copy(tmp_path / "video.frames.csv", tmp_path / "cut.frames.csv")
-    rec.close()
-    frames = list(read_recording(tmp_path / "cut.mkv"))
-    assert len(frames) >= 20
-    assert np.array_equal(frames[10].image, _pattern(10))
-    # a frame of another size is refused and counted, not written
-    rec2 = VideoRecorder(tmp_path / "b.mkv")
-    assert rec2.write(VideoFrame(0, 0.0, _pattern(0)))
-    assert not rec2.write(VideoFrame(1, 0.04, np.zeros((10, 10), np.uint8)))
-    assert rec2.errors == 1
-    rec2.close()
+    try:
+        send(_jpeg(1), lambda: any(_index_of(f.image) == 1 for f in got))
+        good = _jpeg(2)
+        send(good[: len(good) // 2], lambda: src.corrupt >= 1)  # cut short: no FF D9 at its end
+        bad = bytearray(good)
+        bad[2:-2] = b"\x00" * (len(bad) - 4)  # ends in FF D9 but does not decode
+        send(bytes(bad), lambda: src.corrupt >= 2)
+        send(_jpeg(3), lambda: any(_index_of(f.image) == 3 for f in got))
+        h = src.health()
+    finally:
+        src.stop()
+        server.stop()
+    assert src.corrupt == 2 and h.dropped >= 2 and h.reconnects == 0 and h.connected
+    # nothing broken was published: every frame is a whole pattern image, decoded grey
+    assert all(f.image.shape == (H, W) and _index_of(f.image) in (1, 3) for f in got)
+    assert all(0.0 < f.decode_s < 0.5 for f in got)
+    assert not src.running
