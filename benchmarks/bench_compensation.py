@@ -1,6 +1,6 @@
 """Latency benchmarks: compensation of the video delay, and the online latency estimate.
 
-    .venv/bin/python benchmarks/bench_latency.py [--quick]
+    .venv/bin/python benchmarks/bench_compensation.py [--quick]
 
 1. With 100 ms video latency and 15 Hz IMU, the error of the estimator's "now" w (measurements
 applied

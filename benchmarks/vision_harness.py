@@ -1,6 +1,6 @@
 """A flight through the vision chain on rendered frames, with sensor noise, latency and truth.
 
-Shared by bench_vision.py and bench_latency.py. Frames are rendered at their capture times (25 Hz)
+Shared by bench_vision.py and bench_compensation.py. Frames are rendered at their capture times (25 Hz)
 and arrive ``latency_s`` later; attitude and IMU arrive at 15 Hz with a small link delay, the
 velocity at 10 Hz; the front-end is given ``t_capture = t_arrival - latency``; every sample goes
 into the TerrainEstimator in arrival order, as the flight application does.
