@@ -271,8 +271,11 @@ def frame_from_normal_and_heading(normal: ArrayLike, heading: ArrayLike) -> Mat:
         x = np.cross(z, E2 if abs(z[1]) < 0.9 else E1)
         nx = float(np.linalg.norm(x))
     x = x / nx
-    y = np.cross(z, x)
-    return np.column_stack([x, y, z])
+    (z0, z1, z2), (x0, x1, x2) = z.tolist(), x.tolist()
+    # y = z × x written out (np.cross costs more than the rest of this function)
+    return np.array([[x0, z1 * x2 - z2 * x1, z0],
+                     [x1, z2 * x0 - z0 * x2, z1],
+                     [x2, z0 * x1 - z1 * x0, z2]])
 
 
 def spherical_direction(zenith_rad: float, azimuth_rad: float) -> Vec:
