@@ -1,6 +1,6 @@
 """Frame-to-command latency at 320x240 and 640x480, per stage, against bare LK on the same frames.
 
-    .venv/bin/python benchmarks/bench_latency.py [--quick] [--repeats 5] [--no-flight]
+    .venv/bin/python benchmarks/bench_latency.py [--quick] [--repeats 5] [--no-flight | --flight-only]
 
 Targets (issue "frame-to-command latency p99 <= 8 ms at 640x480"): frame arrival -> the
 SET_ATTITUDE_TARGET bytes written, p99 <= 8 ms at 640x480 and <= 1.5x the p99 of a bare
@@ -356,10 +356,12 @@ def main() -> int:
     ap.add_argument("--threads", type=int, nargs="+", default=[1, 2],
                     help="OpenCV thread counts for the offline part")
     ap.add_argument("--no-flight", action="store_true", help="the offline part only")
+    ap.add_argument("--flight-only", action="store_true", help="the flight part only")
     args = ap.parse_args()
     repeats = args.repeats or (3 if args.quick else 5)
     n = args.frames or (40 if args.quick else 80)
-    offline(SIZES, n, repeats, args.threads)
+    if not args.flight_only:
+        offline(SIZES, n, repeats, args.threads)
     if not args.no_flight:
         flight(SIZES, args.window, repeats)
     return 0
