@@ -54,7 +54,7 @@ from groundstation.core.pointfit import (
     fit_flow_matrix,
     fit_plane_normal_fast,
     fit_translational_flow_fast,
-    inv3,
+    inv3_or_pinv,
     kabsch,
     rotate_matrix_cov,
     sym_sum,
@@ -197,7 +197,9 @@ class FlowFrontEnd:
             f0.image, f1.image, uv0.astype(np.float32), guess.astype(np.float32),
             winSize=self._win, maxLevel=levels, criteria=self._criteria,
             flags=cv2.OPTFLOW_USE_INITIAL_FLOW, minEigThreshold=self.params.lk_min_eig)
-        return nxt.astype(np.float64), st.ravel().view(bool), err.ravel()
+        status: NDArray[np.bool_] = st.ravel().view(np.bool_)
+        patch_err: NDArray[np.float32] = np.asarray(err, dtype=np.float32).ravel()
+        return nxt.astype(np.float64), status, patch_err
 
     def _track(self, f0: _Frame, f1: _Frame, uv0: Arr, guess: Arr, ok: NDArray[np.bool_],
                levels: int) -> tuple[Arr, NDArray[np.bool_], NDArray[np.float32]]:
@@ -367,9 +369,7 @@ class FlowFrontEnd:
         # eq. (10) with the moments summed over the same points: x = -Λ⁻¹ Σ pdot_i,
         # Λ = Σ <p_i, eta_hat> pi_i (uniform area weights cancel)
         Lam = A if est is FlowEstimator.EQ10 else sym_sum(Pi_, Pi_ @ eta_b)
-        Lam_inv = inv3(Lam)
-        if Lam_inv is None:
-            Lam_inv = np.linalg.pinv(Lam)
+        Lam_inv = inv3_or_pinv(Lam)
         x_eq10 = -(Lam_inv @ Fi.sum(axis=0))
         if est is FlowEstimator.LSQ:
             x_b, cov_b = fit.x, fit.cov

@@ -96,6 +96,12 @@ def inv3(A: Arr) -> Arr | None:
                      [c02 * r, (b * g - a * h) * r, (a * e - b * d) * r]])
 
 
+def inv3_or_pinv(A: Arr) -> Arr:
+    """:func:`inv3`, or the pseudo-inverse when A is singular."""
+    A_inv = inv3(A)
+    return np.asarray(np.linalg.pinv(A), dtype=float) if A_inv is None else A_inv
+
+
 def _solve3(A: Arr, b: Arr) -> Arr:
     A_inv = inv3(A)
     if A_inv is None:
@@ -183,9 +189,7 @@ def _result(x: Arr, r2: Arr, inl: NDArray[np.bool_], d: _Design, w0: Arr) -> Flo
         # sandwich covariance of the weighted estimate under i.i.d. residuals of variance s2
         wi = w0 * inl
         H, G = d.normal(wi), d.normal(wi * wi)
-        H_inv = inv3(H)
-        if H_inv is None:
-            H_inv = np.linalg.pinv(H)
+        H_inv = inv3_or_pinv(H)
         cov = s2 * H_inv @ G @ H_inv
     else:
         cov = np.full((3, 3), np.inf)
