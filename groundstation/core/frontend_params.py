@@ -37,9 +37,10 @@ class FrontEndParams:
     fb_fraction: float = 0.25
     """fraction of the tracked points tracked back: those whose forward track matched worst
     (largest patch error from LK); the others are taken as tracked. 1 = every point. In the
-    benchmark flights the full check rejects no point, and what it rejects elsewhere (occlusions,
-    texture that changed) is what the patch error ranks first; the backward pass is half the LK
-    time, so a quarter of it saves over a third of the tracking"""
+    flights of benchmarks/bench_vision.py the full check rejects no point; where it does reject
+    (texture that changed, occlusions: tests/vision/test_frontend.py) most of those points are
+    among the worst matched (65 of the 80 there, the robust fit then takes w within 0.2 % of the
+    full check's). The backward pass costs as much per point as the forward one"""
     border_px: float = 2.0
     """points closer than this to the image border are not tracked"""
     predict_translation: bool = True

@@ -93,14 +93,16 @@ def test_fast_rotation_with_the_gyro_prediction():
     assert fe.stats.last_levels <= 1
 
 
-def test_forward_backward_check_and_robust_fit_reject_bad_tracks():
+@pytest.mark.parametrize("fb_fraction", [FrontEndParams().fb_fraction, 1.0])
+def test_forward_backward_check_and_robust_fit_reject_bad_tracks(fb_fraction):
     """In the second frame one region changes its texture (occlusion: the forward-backward check
     fails there) and a textured object moves against the terrain (tracked consistently, so the
-    robust fit rejects it). The flow stays right."""
+    robust fit rejects it). The flow stays right, whether the check runs on the worst-matched
+    points (the default) or on every point."""
     scene = flat_scene(noise_std=1.0)
     motion = Motion(np.array([0.0, 0.0, -1.5]), np.array([0.4, 0.1, 0.0]))
     hist = motion.history(-0.5, 1.0)
-    fe = FlowFrontEnd(FrontEndParams(), scene.camera)
+    fe = FlowFrontEnd(FrontEndParams(fb_fraction=fb_fraction), scene.camera)
     rng = np.random.default_rng(2)
     patch = cv2.GaussianBlur(rng.integers(0, 255, (60, 60)).astype(np.uint8), (0, 0), 1.5)
     other = cv2.GaussianBlur(rng.integers(0, 255, (50, 50)).astype(np.uint8), (0, 0), 1.5)
