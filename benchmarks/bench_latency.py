@@ -8,7 +8,8 @@ SET_ATTITUDE_TARGET bytes written, p99 <= 8 ms at 640x480 and <= 1.5x the p99 of
 termination criteria: the front-end's parameters; bare = no initial flow, no check, no fit).
 
 1. Offline, on rendered frames (the simulator's renderer, the paper's 70° camera, 1 m over textured
-   ground at 0.3 m/s with the attitude swinging), in this process: per frame the decoding of the
+   ground at 0.3 m/s with the attitude swinging; JPEG-coded as the simulator streams them, the
+   front-end and bare LK on the decoded frames), in this process: per frame the decoding of the
    frame as the simulator streams it (JPEG, its quality, ``cv2.imdecode`` to grey), the front-end's
    ``process()`` with the flight's inputs (attitude history, velocity, course), the estimator's
    ``add_flow`` + ``estimate`` and the bare LK, interleaved frame by frame in a rotating order so
@@ -111,12 +112,14 @@ def render_clip(width_px: int, height_px: int, n_frames: int, jpeg_quality: int 
     motion = Motion(np.array([0.0, 0.0, -1.0]), np.array([0.3, 0.05, 0.0]),
                     amp_rad=(0.06, 0.05, 0.15), freq_hz=(0.7, 0.5, 0.3))
     rng = np.random.default_rng(1)
-    frames = [scene.render(motion, k / 25.0, rng) for k in range(n_frames)]
     jpegs = []
-    for f in frames:
-        ok, buf = cv2.imencode(".jpg", f, [cv2.IMWRITE_JPEG_QUALITY, jpeg_quality])
+    for k in range(n_frames):
+        ok, buf = cv2.imencode(".jpg", scene.render(motion, k / 25.0, rng),
+                               [cv2.IMWRITE_JPEG_QUALITY, jpeg_quality])
         assert ok
         jpegs.append(buf.tobytes())
+    # what the flight sees: the frames as they come out of the stream
+    frames = [cv2.imdecode(np.frombuffer(j, np.uint8), cv2.IMREAD_GRAYSCALE) for j in jpegs]
     tel = sorted(telemetry(motion, -1.0, n_frames / 25.0 + 1.0, NOISELESS,
                            np.random.default_rng(0)), key=lambda e: e[0])
     return Clip(frames, jpegs, motion, scene.camera, tel)
