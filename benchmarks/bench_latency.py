@@ -310,8 +310,11 @@ def flight(sizes: Sequence[tuple[int, int]], window_s: float, repeats: int) -> N
                     raise SystemExit("no timing records: is the flight loop publishing them?")
                 per_window.append(summarize(recs))
                 s = per_window[-1]["total_s"]
-                print(f"  [{W}x{H} {r + 1}] {len(recs)} frames: arrival -> written p50 {s[0]:.2f} "
-                      f"p99 {s[1]:.2f} max {s[2]:.2f} ms", flush=True)
+                state = getattr(getattr(app, "fsm", None), "state", None)
+                print(f"  [{W}x{H} {r + 1}] {len(recs)} frames ({len(recs) / window_s:.1f} Hz) "
+                      f"commanded: arrival -> written p50 {s[0]:.2f} p99 {s[1]:.2f} max "
+                      f"{s[2]:.2f} ms; state at the end {getattr(state, 'value', state)}",
+                      flush=True)
             url = getattr(sim_flight.sim, "video_source", None)
             frames = (grab_frames(url, 60) if isinstance(url, str) and url.startswith("http")
                       else render_clip(W, H, 60).frames)
