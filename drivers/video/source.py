@@ -334,7 +334,7 @@ class OpenCvVideoSource:
                 continue
             img = part.image
             if self.config.grey and img.ndim == 3:
-                img = cv2.cvtColor(img, cv2.COLOR_BGR2GRAY)
+                img = np.asarray(cv2.cvtColor(img, cv2.COLOR_BGR2GRAY), dtype=np.uint8)
             self._publish(np.ascontiguousarray(img), part.t_recv_s, part.decode_s)
         return False
 

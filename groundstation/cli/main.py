@@ -13,6 +13,8 @@ import logging
 import sys
 from collections.abc import Sequence
 
+import cv2
+
 from groundstation.cli.exits import ExitCode
 
 #: subcommand name → module providing ``register(parser)`` and ``run(args) -> int``
@@ -49,6 +51,9 @@ def build_parser() -> tuple[argparse.ArgumentParser, dict[str, object]]:
 def main(argv: Sequence[str] | None = None) -> int:
     parser, modules = build_parser()
     args = parser.parse_args(argv)
+    # one OpenCV thread: on two cores its thread pool competes with the loop, the simulator and
+    # the browser, and two threads made the front-end's p99 no better (benchmarks/bench_latency.py)
+    cv2.setNumThreads(1)
     level = logging.WARNING - 10 * min(args.verbose, 2)
     logging.basicConfig(level=level, format="%(asctime)s %(levelname)s %(name)s: %(message)s")
     if not args.command:

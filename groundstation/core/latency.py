@@ -24,6 +24,10 @@ from numpy.typing import ArrayLike, NDArray
 Arr = NDArray[np.float64]
 
 
+COARSE = 5
+"""the coarse search takes every fifth latency of the grid"""
+
+
 @dataclass(frozen=True)
 class LatencyParams:
     window_s: float = 20.0
@@ -131,19 +135,34 @@ class LatencyEstimator:
             return nan
         a0, a1, y = a0[use], a1[use], y[use]
         taus = np.arange(p.min_latency_s, p.max_latency_s + 0.5 * p.step_s, p.step_s)
-        q0 = (a0[None, :] - taus[:, None]).ravel()
-        q1 = (a1[None, :] - taus[:, None]).ravel()
-        dt = (a1 - a0)[None, :]
-        X = np.empty((len(taus), n, 3))
-        for k in range(3):
-            X[:, :, k] = (np.interp(q1, gt, C[:, k]) - np.interp(q0, gt, C[:, k])).reshape(
-                len(taus), n) / dt
-        yc = y - y.mean(axis=0)
-        Xc = X - X.mean(axis=1, keepdims=True)
-        num = np.einsum("tik,ik->t", Xc, yc)
-        den = np.sqrt(np.einsum("tik,tik->t", Xc, Xc) * float(np.sum(yc * yc)))
-        r = np.where(den > 0, num / np.maximum(den, 1e-300), 0.0)
+
+        def corr(t: np.ndarray) -> np.ndarray:
+            """Correlation of the image rate with the gyro's mean rate shifted by each latency."""
+            q0 = (a0[None, :] - t[:, None]).ravel()
+            q1 = (a1[None, :] - t[:, None]).ravel()
+            dt = (a1 - a0)[None, :]
+            X = np.empty((len(t), n, 3))
+            for k in range(3):
+                X[:, :, k] = (np.interp(q1, gt, C[:, k]) - np.interp(q0, gt, C[:, k])).reshape(
+                    len(t), n) / dt
+            yc = y - y.mean(axis=0)
+            Xc = X - X.mean(axis=1, keepdims=True)
+            num = np.einsum("tik,ik->t", Xc, yc)
+            den = np.sqrt(np.einsum("tik,tik->t", Xc, Xc) * float(np.sum(yc * yc)))
+            return np.where(den > 0, num / np.maximum(den, 1e-300), 0.0)
+
+        # coarse to fine: every COARSE-th latency first, then the full grid around the best one
+        # (a fifth of the work; the whole grid when the peak sits at the edge of the fine part)
+        r = np.full(len(taus), -np.inf)
+        coarse = np.arange(0, len(taus), COARSE)
+        r[coarse] = corr(taus[coarse])
+        ic = int(coarse[int(np.argmax(r[coarse]))])
+        lo, hi = max(ic - 2 * COARSE, 0), min(ic + 2 * COARSE + 1, len(taus))
+        r[lo:hi] = corr(taus[lo:hi])
         i = int(np.argmax(r))
+        if (i - 1 < lo and lo > 0) or (i + 1 >= hi and hi < len(taus)):
+            r = corr(taus)
+            i = int(np.argmax(r))
         tau = float(taus[i])
         r_pk = float(r[i])
         interior = 0 < i < len(taus) - 1

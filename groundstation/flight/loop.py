@@ -235,6 +235,8 @@ class FlightApp:
                 self.pipeline.command(t, CommandMode.NONE, sp, est, truth)  # leave the old mode
             t_control = stage.lap()
             sent = self._send(t, cmd)
+            if new is not None:
+                self.pipeline.vision.refresh_latency(new.t_recv_s)  # after the command: off its path
             self._last_mode = mode
             self.current = FrameState(new or self.current.frame, flow or self.current.flow, est,
                                       cmd or self.current.command)

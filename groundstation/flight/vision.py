@@ -63,12 +63,6 @@ class VisionChain:
     def add_frame(self, frame: VideoFrame, v_ned: NDArray[np.float64] | None) -> FlowResult:
         """Measure the flow up to ``frame``; usable measurements go into the estimator."""
         t = frame.t_recv_s
-        if t - self._lat_t >= LATENCY_REFRESH_S:
-            self._lat_t = t
-            self._lat_est = self.latency.estimate()
-            self.latency_s = choose_latency(
-                self.cfg.video.latency_s, self._lat_est, self.cfg.video.latency_online
-            )
         lat = self.latency_s
         t_arr = self.frame_clock.smooth(frame.seq, t) if self.cfg.video.smooth_timestamps else t
         t_cap = t_arr - lat
@@ -87,6 +81,17 @@ class VisionChain:
                     ok = False
         return FlowResult(seq=frame.seq, t_recv_s=t, t_capture_s=t_cap, latency_s=lat,
                           status=fe.status.value, measurement=meas, usable=ok)
+
+    def refresh_latency(self, t_s: float) -> None:
+        """Every ``LATENCY_REFRESH_S`` (frame arrival time ``t_s``), re-estimate the video latency
+        from the gyro and the image rotation; the loop calls it after the command is sent, so that
+        the correlation (milliseconds) never delays a command. The next frame uses the new value."""
+        if t_s - self._lat_t >= LATENCY_REFRESH_S:
+            self._lat_t = t_s
+            self._lat_est = self.latency.estimate()
+            self.latency_s = choose_latency(
+                self.cfg.video.latency_s, self._lat_est, self.cfg.video.latency_online
+            )
 
     # --- outputs ------------------------------------------------------------------------------
 

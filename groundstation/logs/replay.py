@@ -123,6 +123,7 @@ def replay(folder: str | Path, overrides: list[str] | None = None, cfg: Config |
             elif kind == "tick":
                 res.ticks += 1
                 t = rec["t"]
+                fr = None
                 if rec.get("frame_seq") is not None:
                     fr = frames.get(rec["frame_seq"])
                     if fr is not None:
@@ -138,6 +139,8 @@ def replay(folder: str | Path, overrides: list[str] | None = None, cfg: Config |
                 elif mode is not last_mode:
                     pipe.command(t, CommandMode.NONE, sp, est)
                 last_mode = mode
+                if fr is not None:
+                    pipe.vision.refresh_latency(fr.t_recv_s)
                 if cmd is not None:
                     res.replayed_commands.append(
                         {"t": t, "q": cmd.q_ned_frd.tolist(), "thrust_n": cmd.thrust_n}
