@@ -1,4 +1,4 @@
-"""Replay of flights recorded before the layout redesign: the same estimates and commands, exactly."""
+"""Replay of recorded flights (tests/data/README.md): the same estimates and commands, exactly."""
 
 from pathlib import Path
 
@@ -16,6 +16,8 @@ def test_recorded_fixture_replays_exactly(name, min_commands):
     assert res.command_max_abs_diff == 0.0
     assert res.estimate_max_abs_diff == 0.0
     assert res.exact
+    # the loop logs one estimate per iteration, predicted to the iteration's time
+    assert res.estimates_other_instant == 0 and res.estimates_repeated == 0
 
 
 def test_a_changed_gain_changes_the_commands():
