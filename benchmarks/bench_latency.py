@@ -14,8 +14,7 @@ termination criteria: the front-end's parameters; bare = no initial flow, no che
    ``process()`` with the flight's inputs (attitude history, velocity, course), the estimator's
    ``add_flow`` + ``estimate`` and the bare LK, interleaved frame by frame in a rotating order so
    that a noisy machine slows all alike. Per repeat p50/p99/max; printed: medians over the repeats,
-   and the ratios to bare LK. With 1 and 2 OpenCV threads (the flight leaves OpenCV's default: one
-   per core).
+   and the ratios to bare LK. With 1 and 2 OpenCV threads (the CLI sets one).
 2. The real flight loop in the real-time simulator (its own process, MAVLink over UDP, MJPEG over
    HTTP), the dashboard open in a headless chromium tab (tests/web/headless.py), following the
    terrain: the flight's per-frame records (``groundstation.flight.timing.FrameLatency``, from
