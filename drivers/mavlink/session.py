@@ -30,6 +30,7 @@ from typing import Any
 import numpy as np
 
 from drivers.clocksync import ClockSync
+from drivers.handover import take_all
 from drivers.mavlink import decode
 from drivers.mavlink.codec import MavCodec, MAVLinkMessage, mav
 from drivers.rates import RateMeter
@@ -350,14 +351,7 @@ class MavlinkSession:
     def drain(self) -> list[LinkSample]:
         if not self.threaded:
             self.service()
-        out: list[LinkSample] = []
-        pop = self.samples.popleft
-        try:
-            while True:
-                out.append(pop())
-        except IndexError:
-            pass
-        return out
+        return take_all(self.samples)
 
     def texts_since(self, t: float) -> list[StatusText]:
         """STATUSTEXT received at or after ground time ``t`` (kept briefly for command reasons)."""

@@ -16,6 +16,7 @@ from collections.abc import Callable
 from typing import TYPE_CHECKING, Any
 
 from drivers.clocksync import ClockSync
+from drivers.handover import take_all
 from drivers.mavlink.codec import mav
 from drivers.mavlink.modes import px4_mode
 from drivers.pending import PendingChange
@@ -199,14 +200,7 @@ class Px4Telemetry:
     # --- the link's side (any thread) ---------------------------------------------------------
 
     def drain(self) -> list[LinkSample]:
-        out: list[LinkSample] = []
-        pop = self.samples.popleft
-        try:
-            while True:
-                out.append(pop())
-        except IndexError:
-            pass
-        return out
+        return take_all(self.samples)
 
     def texts_since(self, t: float) -> list[StatusText]:
         """STATUSTEXT received at or after ground time ``t``."""

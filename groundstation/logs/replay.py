@@ -43,7 +43,8 @@ class ReplayResult:
     """recorded estimates predicted to another instant than the tick's (older logs)"""
     estimates_repeated: int = 0
     """recorded estimates that repeat the previous one (older logs, ticks without a frame)"""
-    last_estimate_t_s: float | None = None
+    _last_estimate_t_s: float | None = None
+    """the instant of the last estimate compared (to tell a repeat)"""
     replayed_commands: list[dict[str, Any]] = field(default_factory=list)
     replayed_estimates: list[dict[str, Any]] = field(default_factory=list)
 
@@ -182,10 +183,10 @@ def _compare(
                     abs(rec["thrust_n"] - cmd.thrust_n),
                 )
         elif rec["type"] == "estimate" and "d_m" in rec:
-            if rec.get("t_s") is not None and rec["t_s"] == res.last_estimate_t_s:
+            if rec.get("t_s") is not None and rec["t_s"] == res._last_estimate_t_s:
                 res.estimates_repeated += 1  # older logs repeat the newest on ticks without a frame
                 continue
-            res.last_estimate_t_s = rec.get("t_s")
+            res._last_estimate_t_s = rec.get("t_s")
             res.estimates += 1
             e = est
             if e is not None and rec.get("t_s") is not None and e.t_s != rec["t_s"]:
