@@ -23,7 +23,12 @@ from typing import Any
 CHROMIUM = "/usr/bin/chromium"
 CHROMIUM_ARGS = [
     "--no-sandbox",
-    "--disable-gpu",
+    # WebGL and compositing both on SwiftShader in the GPU process. With --disable-gpu the
+    # compositor is software and reads every WebGL frame back on the page's main thread
+    # (GLES2::ReadPixels was 9 of 12 s of it in a trace): clicks then waited seconds, once 30 s.
+    "--use-angle=swiftshader",
+    "--enable-unsafe-swiftshader",
+    "--ignore-gpu-blocklist",
     "--disable-quic",
     "--no-first-run",
     "--disable-background-networking",
@@ -105,7 +110,8 @@ class Browser:
                 args=CHROMIUM_ARGS,
                 viewport={"width": viewport[0], "height": viewport[1]},
             )
-        self.ctx.set_default_timeout(30_000)
+        # two busy cores: a page may stall for seconds behind the simulator and the flight loop
+        self.ctx.set_default_timeout(60_000)
         self._first = self.ctx.pages[0] if self.ctx.pages else None
 
     def page(self, url: str) -> Any:
@@ -115,7 +121,7 @@ class Browser:
         else:
             page = self.ctx.new_page()
         page.goto(url + PAGE_QUERY)
-        page.get_by_role("button", name="ABORT → LAND").wait_for(timeout=60_000)
+        page.get_by_role("button", name="ABORT → LAND").wait_for(timeout=120_000)
         return page
 
     def close(self) -> None:
@@ -124,6 +130,13 @@ class Browser:
         with contextlib.suppress(Exception):
             self._pw.stop()
         shutil.rmtree(self._dir, ignore_errors=True)
+
+
+def click(locator: Any) -> None:
+    """Click a dashboard control. No control navigates, so Playwright is told not to wait for
+    navigations afterwards: that wait is one more round trip to a busy page's main thread, and it
+    is where a click once hung for 30 s."""
+    locator.click(no_wait_after=True)
 
 
 def screenshot(page: Any, name: str) -> Path:

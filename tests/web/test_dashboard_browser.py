@@ -8,13 +8,14 @@ A screenshot per test goes to artifacts/web/.
 
 from __future__ import annotations
 
+import dataclasses
 import time
 
 import pytest
 
 from groundstation.core.types import FlightMode
 from groundstation.flight.fsm import FlightState
-from tests.web.headless import Browser, chromium_missing, screenshot, wait_for
+from tests.web.headless import Browser, chromium_missing, click, screenshot, wait_for
 from web import start_dashboard
 
 pytestmark = [
@@ -25,9 +26,23 @@ pytestmark = [
 TOKEN = "s3cret-operator"
 
 
+# The refresh rates of a weak field laptop. On two cores the page renders everything in software
+# (SwiftShader) beside the simulator and the flight loop; at the default rates a tab answered a
+# script call in 0.4-0.5 s (median) and up to 1.8 s, at these in 0.24 s and up to 0.7 s
+# (/tmp/diag/resp3.py in the closing note of issue 11). Every update path still runs.
+LIGHT = {
+    "scene_rate_hz": 2.0,
+    "geometry_rate_hz": 0.5,
+    "image_rate_hz": 2.0,
+    "plot_rate_hz": 2.0,
+    "status_rate_hz": 2.0,
+}
+
+
 @pytest.fixture(scope="module")
 def dash(flight):
-    d = start_dashboard(flight.app, flight.cfg.web, port=0, token=TOKEN)
+    web = dataclasses.replace(flight.cfg.web, **LIGHT)
+    d = start_dashboard(flight.app, web, port=0, token=TOKEN)
     yield d
     d.stop()
 
@@ -46,7 +61,7 @@ def text_input(page, label: str):
 
 def unlock(page, token: str) -> None:
     text_input(page, "Operator token").fill(token)
-    page.get_by_role("button", name="Unlock", exact=True).click()
+    click(page.get_by_role("button", name="Unlock", exact=True))
 
 
 def access_text(page) -> str:
@@ -96,11 +111,11 @@ def test_page_connects_and_shows_the_flight(flight, dash, operator):
 def test_tab_without_token_cannot_arm(flight, dash, browser, operator):
     watcher = browser.page(dash.url)
     wait_for(lambda: "WATCH ONLY" in access_text(watcher), 20, "watch-only access line")
-    watcher.get_by_role("button", name="Arm", exact=True).click()
+    click(watcher.get_by_role("button", name="Arm", exact=True))
     txt = wait_result(watcher, "refused", "watch-only")
     assert "arm" in txt
     assert watcher.get_by_role("button", name="Confirm arm").count() == 0  # no modal offered
-    watcher.get_by_role("button", name="ABORT → LAND").click()  # abort is a control too
+    click(watcher.get_by_role("button", name="ABORT → LAND"))  # abort is a control too
     wait_result(watcher, "abort", "refused", "watch-only")
     time.sleep(1.0)
     s = flight.app.snapshot()
@@ -113,16 +128,16 @@ def test_control_hand_over_is_visible_in_both_tabs(dash, browser, operator):
     second = browser.page(dash.url)
     unlock(second, TOKEN)
     wait_for(lambda: "UNLOCKED" in access_text(second), 20, "second tab unlocked, not in control")
-    second.get_by_role("button", name="Take control", exact=True).click()
+    click(second.get_by_role("button", name="Take control", exact=True))
     wait_for(lambda: "IN CONTROL" in access_text(second), 20, "second tab in control")
     wait_for(lambda: "UNLOCKED" in access_text(operator), 20, "operator tab lost control")
     sid = dash.access.controller
     ctl = operator.locator("[data-testid=controller]")
     wait_for(lambda: ctl.inner_text() == f"tab #{sid}", 20, "status line naming the new controller")
-    operator.get_by_role("button", name="Arm", exact=True).click()
+    click(operator.get_by_role("button", name="Arm", exact=True))
     wait_result(operator, "refused", "does not have control")
     screenshot(operator, "hand_over")
-    operator.get_by_role("button", name="Take control", exact=True).click()
+    click(operator.get_by_role("button", name="Take control", exact=True))
     wait_for(lambda: "IN CONTROL" in access_text(operator), 20, "operator took control back")
     wait_for(lambda: "UNLOCKED" in access_text(second), 20, "second tab sees the hand-over")
     second.close()
@@ -138,7 +153,7 @@ def test_gain_edit_outside_region_23_is_refused(flight, operator):
     wait_for(
         lambda: region.inner_text() == "region (23) violated", 20, "live region (23) violation"
     )
-    page.get_by_role("button", name="Apply gains", exact=True).click()
+    click(page.get_by_role("button", name="Apply gains", exact=True))
     txt = wait_result(page, "set_gains", "refused")
     assert "upper bound" in txt and "eq. (23)" in txt
     assert flight.app.snapshot().kd == kd0
@@ -156,19 +171,19 @@ def _d_plot_image(page) -> str:
 def test_arm_take_off_engage_and_abort(flight, operator):
     app, page = flight.app, operator
     # Arm: the confirmation modal, then the emulated vehicle reports armed
-    page.get_by_role("button", name="Arm", exact=True).click()
+    click(page.get_by_role("button", name="Arm", exact=True))
     page.get_by_role("button", name="Confirm arm").wait_for()
     screenshot(page, "arm_confirm")
-    page.get_by_role("button", name="Confirm arm").click()
+    click(page.get_by_role("button", name="Confirm arm"))
     wait_for(lambda: app.snapshot().armed, 60, "the vehicle to report armed")
     armed = page.locator("[data-testid=armed]")
     wait_for(lambda: armed.inner_text() == "ARMED", 20, "ARMED in the page")
     # Take off to the configured height
-    page.get_by_role("button", name="Take off", exact=True).click()
+    click(page.get_by_role("button", name="Take off", exact=True))
     wait_result(page, "takeoff", "accepted")
     wait_for(lambda: app.snapshot().state is FlightState.HOVER, 60, "HOVER after take-off")
     # Engage terrain following
-    page.get_by_role("button", name="Engage", exact=True).click()
+    click(page.get_by_role("button", name="Engage", exact=True))
     wait_result(page, "engage", "accepted")
     assert any(tr.new is FlightState.FOLLOWING for tr in app.fsm.transitions)
     state = page.locator("[data-testid=state]")
@@ -184,7 +199,7 @@ def test_arm_take_off_engage_and_abort(flight, operator):
     time.sleep(2.0)
     screenshot(page, "following")
     # Abort: one click, no confirmation, the vehicle lands
-    page.get_by_role("button", name="ABORT → LAND").click()
+    click(page.get_by_role("button", name="ABORT → LAND"))
     wait_for(lambda: app.snapshot().vehicle_mode is FlightMode.LAND, 20, "the vehicle in LAND")
     mode = page.locator("[data-testid=vehicle-mode]")
     wait_for(lambda: mode.inner_text() == "LAND", 20, "LAND in the page")
