@@ -110,6 +110,7 @@ class Renderer:
                          [w - 1, (h - 1) / 2]], dtype=float)
         self._probe_rays = pixel_to_cam_ray(c_uv, camera)
         self._noise: U8 | None = None
+        self._noise_k = 0
         if self.options.noise_std > 0.0:
             bank = self._rng.normal(128.0, self.options.noise_std,
                                     (self.options.noise_bank, h, w))
@@ -230,7 +231,10 @@ class Renderer:
         if self._noise is None:
             return img
         g = rng if rng is not None else self._rng
-        k = int(g.integers(len(self._noise)))
+        # never the same noise twice in a row: a real sensor's never repeats, and two identical
+        # frames are what the front-end takes for frozen video
+        k = (self._noise_k + 1 + int(g.integers(len(self._noise) - 1))) % len(self._noise)
+        self._noise_k = k
         return _u8(cv2.addWeighted(img, 1.0, self._noise[k], 1.0, -128.0))
 
     def _levels(self, level: float) -> list[tuple[int, float]]:

@@ -134,6 +134,9 @@ class World:
         self.frames_dropped = 0
         n_exp = max(1, round(cc.exposure_s / self.dt_s)) if cc.exposure_s > 0 else 1
         self._poses: deque[tuple[Arr, Arr]] = deque(maxlen=n_exp + 1)
+        self._last_image: NDArray[np.uint8] | None = None
+        self._fault_pose: tuple[Arr, Arr] | None = None
+        """the view a "stuck" camera fault keeps showing"""
         # commands, events, contact
         self._R_d: Arr | None = None
         self._thrust_cmd_n = 0.0
@@ -282,6 +285,12 @@ class World:
             return True
         return cc.drop_prob > 0.0 and float(self._rng_cam.random()) < cc.drop_prob
 
+    def _fault(self, t_s: float) -> str | None:
+        for f in self.cfg.sim.camera.faults:
+            if f.t_s <= t_s < f.t_s + f.duration_s:
+                return f.kind
+        return None
+
     def _capture(self) -> None:
         cc = self.cfg.sim.camera
         seq = self._frame_k
@@ -294,12 +303,25 @@ class World:
             self.frames_dropped += 1
             return
         body = self.vehicle.body
-        if self._poses.maxlen and self._poses.maxlen > 2 and len(self._poses) > 1:
-            poses = list(self._poses)
-            idx = np.linspace(0, len(poses) - 1, cc.blur_samples).round().astype(int)
-            image = self.renderer.render_exposure([poses[i] for i in idx], self._rng_cam)
-        else:
-            image = self.renderer.render(body.p_ned, body.R_ned_frd, self._rng_cam)
+        fault = self._fault(t)
+        if fault is None or self._last_image is None:
+            self._fault_pose = None
+            if self._poses.maxlen and self._poses.maxlen > 2 and len(self._poses) > 1:
+                poses = list(self._poses)
+                idx = np.linspace(0, len(poses) - 1, cc.blur_samples).round().astype(int)
+                image = self.renderer.render_exposure([poses[i] for i in idx], self._rng_cam)
+            else:
+                image = self.renderer.render(body.p_ned, body.R_ned_frd, self._rng_cam)
+        elif fault == "freeze":
+            image = self._last_image.copy()
+        elif fault == "stuck":
+            if self._fault_pose is None:
+                self._fault_pose = (body.p_ned.copy(), body.R_ned_frd.copy())
+            image = self.renderer.render(*self._fault_pose, self._rng_cam)
+        else:  # black: a covered lens, the sensor's noise only
+            image = np.clip(self._rng_cam.normal(8.0, 1.5, self._last_image.shape), 0, 255).astype(
+                np.uint8)
+        self._last_image = image
         t_del = max(t + max(0.0, cc.latency_s + jitter), self._last_deliver_s, t)
         self._last_deliver_s = t_del
         self._pending.append(SimFrame(seq, t, t_del, image, self.truth))

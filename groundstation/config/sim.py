@@ -174,6 +174,20 @@ class DropoutConfig:
     duration_s: float = param(2.0, lo=0.0, hi=3600.0, unit="s")
 
 
+VIDEO_FAULTS = ("freeze", "stuck", "black")
+
+
+@dataclass(frozen=True)
+class VideoFaultConfig:
+    """A scripted camera fault over [t_s, t_s + duration): frames keep coming, but "freeze"
+    repeats the last image exactly (a stuck encoder), "stuck" shows the view of the fault's start
+    with fresh sensor noise (a stuck camera behind a live encoder), "black" is a covered lens."""
+
+    kind: str = param("freeze", choices=VIDEO_FAULTS)
+    t_s: float = param(0.0, lo=0.0, unit="s")
+    duration_s: float = param(2.0, lo=0.0, hi=3600.0, unit="s")
+
+
 @dataclass(frozen=True)
 class SimCameraConfig:
     """The true camera and its video link."""
@@ -184,6 +198,7 @@ class SimCameraConfig:
     jitter_s: float = param(0.004, lo=0.0, hi=0.5, unit="s", doc="std of the delivery jitter")
     drop_prob: float = param(0.0, lo=0.0, hi=1.0, doc="probability a frame is lost")
     dropouts: tuple[DropoutConfig, ...] = param((), doc="scripted video cuts")
+    faults: tuple[VideoFaultConfig, ...] = param((), doc="scripted camera faults")
     noise_std: float = param(2.0, lo=0.0, hi=50.0, doc="sensor noise, grey levels")
     exposure_s: float = param(0.0, lo=0.0, hi=0.1, unit="s", doc="motion blur (0 = off)")
     blur_samples: int = param(4, lo=2, hi=32, doc="poses averaged over the exposure")

@@ -83,6 +83,17 @@ class FrontEndConfig:
     huber_k: float = param(1.5, lo=0.5, hi=10.0)
     reject_k: float = param(4.0, lo=1.0, hi=20.0)
     irls_iterations: int = param(3, lo=1, hi=20, doc="robust re-weighting passes of the fits")
+    min_contrast: float = param(4.0, lo=0.0, hi=100.0,
+                                doc="grey-level std below which a frame shows nothing to track "
+                                    "(covered lens, darkness)")
+    frozen_ratio: float = param(0.2, lo=0.01, hi=0.9,
+                                doc="frozen video: the points moved less than this fraction of "
+                                    "the motion the gyro, last flow and velocity predict")
+    frozen_min_expected_px: float = param(0.5, lo=0.05, hi=20.0, unit="px",
+                                          doc="the frozen test needs this much predicted motion")
+    frozen_speed_margin_mps: float = param(
+        0.15, lo=0.0, hi=10.0, unit="m/s",
+        doc="the frozen test counts only the speed beyond this (the velocity's noise)")
 
     def params(self, window: WindowConfig) -> FrontEndParams:
         return FrontEndParams(
@@ -95,7 +106,9 @@ class FrontEndConfig:
             fb_fraction=self.fb_fraction,
             predict_translation=self.predict_translation, min_points=self.min_points,
             max_dt_s=self.max_dt_s, huber_k=self.huber_k, reject_k=self.reject_k,
-            irls_iterations=self.irls_iterations)
+            irls_iterations=self.irls_iterations, min_contrast=self.min_contrast,
+            frozen_ratio=self.frozen_ratio, frozen_speed_margin_mps=self.frozen_speed_margin_mps,
+            frozen_min_expected_px=self.frozen_min_expected_px)
 
 
 @dataclass(frozen=True)

@@ -117,6 +117,8 @@ class FlowFrontEnd:
         """window index of each sampled point"""
         self._win = (params.lk_win_px, params.lk_win_px)
         self._prev: _Frame | None = None
+        self._last: _Frame | None = None
+        """in a freeze: the last frame received (else None)"""
         self._x_prev_ned: tuple[float, Arr, Arr] | None = None
         """(t, w_ned, axis_ned) of the last measurement's main window, for the prediction"""
         self._levels = params.lk_levels
@@ -128,6 +130,7 @@ class FlowFrontEnd:
 
     def reset(self) -> None:
         self._prev = None
+        self._last = None
         self._x_prev_ned = None
         self._levels = self.params.lk_levels
 
@@ -139,7 +142,8 @@ class FlowFrontEnd:
 
     def process(self, image: NDArray[np.uint8], t_capture_s: float, history: AttitudeHistory, *,
                 v_ned: ArrayLike | None = None, window_axis_ned: ArrayLike | None = None,
-                course_ned: ArrayLike | None = None, seq: int = -1) -> FlowMeasurement | None:
+                course_ned: ArrayLike | None = None, seq: int = -1,
+                d_bound_m: float | None = None) -> FlowMeasurement | None:
         """The flow between the previous frame and this one, or None (see :attr:`status`).
 
         ``t_capture_s``: capture time on the ground clock (arrival - video latency).
@@ -148,6 +152,13 @@ class FlowFrontEnd:
         ``window_axis_ned``: the main window's axis (default e3: the inertial vertical; pass the
         estimated terrain normal to centre the window on it).
         ``course_ned``: direction towards which extra windows tilt (default the heading).
+        ``d_bound_m``: a generous upper bound of the distance to the terrain (e.g. a few times the
+        estimate); with ``v_ned`` it says how far the image must at least move (frozen test).
+
+        A frame identical to the previous one, or one whose points stood still while the gyro,
+        the last flow or the velocity say they must have moved, starts a freeze (``FROZEN``, no
+        measurement); it lasts until a frame moves against the one before it (see
+        :meth:`_while_frozen`).
         """
         self.stats.frames += 1
         grey = _as_grey(image)
@@ -155,8 +166,19 @@ class FlowFrontEnd:
         if grey is None or grey.shape != (cam.height_px, cam.width_px):
             self._set(FrontEndStatus.BAD_IMAGE)
             return None
+        if float(cv2.meanStdDev(grey[::4, ::4])[1][0, 0]) < self.params.min_contrast:
+            self._prev = None  # nothing to pair the next frame with
+            self._x_prev_ned = None
+            self._set(FrontEndStatus.NO_TEXTURE)
+            return None
         t1 = float(t_capture_s)
-        prev, self._prev = self._prev, _Frame(grey, t1, seq)
+        new = _Frame(grey, t1, seq)
+        if self._last is not None:
+            return self._while_frozen(new, history, v_ned, window_axis_ned, course_ned, d_bound_m)
+        if self._prev is not None and np.array_equal(grey, self._prev.image):
+            self._freeze(new)
+            return None
+        prev, self._prev = self._prev, new
         if prev is None:
             self._set(FrontEndStatus.FIRST_FRAME)
             return None
@@ -170,11 +192,43 @@ class FlowFrontEnd:
         if R0 is None or R1 is None:
             self._set(FrontEndStatus.NO_ATTITUDE)
             return None
-        meas = self._measure(prev, self._prev, R0, R1, v_ned, window_axis_ned, course_ned)
+        meas = self._measure(prev, new, R0, R1, v_ned, window_axis_ned, course_ned, d_bound_m)
+        if meas is None and self.status is FrontEndStatus.FROZEN:
+            self._freeze(new)
         if meas is not None:
             self.stats.measurements += 1
             self._x_prev_ned = (meas.t_meas_s, meas.w_ned, meas.direction_ned)
         return meas
+
+    def _freeze(self, last: _Frame) -> None:
+        """Frozen video: from now on each frame is tested against the one before it."""
+        self._last = last
+        self._prev = None
+        self._x_prev_ned = None
+        self._set(FrontEndStatus.FROZEN)
+
+    def _while_frozen(self, new: _Frame, history: AttitudeHistory, v_ned: ArrayLike | None,
+                      axis_ned: ArrayLike | None, course_ned: ArrayLike | None,
+                      d_bound_m: float | None) -> None:
+        """In a freeze, each frame against the one before it. The first that moves ends the
+        freeze without a measurement (it pairs with old content) and is the next one's reference.
+        A pair that cannot be tested (a gap, no attitude) keeps the freeze."""
+        last, self._last = self._last, new
+        assert last is not None
+        still = np.array_equal(new.image, last.image)
+        if not still:
+            dt = new.t_s - last.t_s
+            R0, R1 = history.R_ned_frd(last.t_s), history.R_ned_frd(new.t_s)
+            if not 0.0 < dt <= self.params.max_dt_s or R0 is None or R1 is None:
+                still = True
+            else:
+                self._measure(last, new, R0, R1, v_ned, axis_ned, course_ned, d_bound_m)
+                still = self.status is FrontEndStatus.FROZEN
+        if not still:
+            self._last = None
+            self._prev = new
+        self._set(FrontEndStatus.FROZEN)
+        return None
 
     # --- internals
     # ---------------------------------------------------------------------------------
@@ -226,8 +280,8 @@ class FlowFrontEnd:
         return int(np.clip(need, 0, p.lk_levels))
 
     def _measure(self, f0: _Frame, f1: _Frame, R0: Arr, R1: Arr, v_ned: ArrayLike | None,
-                 axis_ned: ArrayLike | None,
-                 course_ned: ArrayLike | None) -> FlowMeasurement | None:
+                 axis_ned: ArrayLike | None, course_ned: ArrayLike | None,
+                 d_bound_m: float | None = None) -> FlowMeasurement | None:
         p = self.params
         proj = self._proj
         dt = f1.t_s - f0.t_s
@@ -301,6 +355,9 @@ class FlowFrontEnd:
         if len(gi) < p.min_points:
             self._set(FrontEndStatus.TOO_FEW_POINTS)
             return None
+        if self._stood_still(uv0[gi], uv1[gi], uv1_pred[gi], P0[gi], R0, v_ned, dt, d_bound_m):
+            self._set(FrontEndStatus.FROZEN)
+            return None
         P0_good = P0[gi]
         Pm, Fm, Rm = derotate_discrete(P0_good, P1_good, R0, R1, dt)
         omega_img = so3_log(kabsch(P1_good, P0_good)) / dt
@@ -349,6 +406,25 @@ class FlowFrontEnd:
             M_cov_ned=M_cov,
             v_ned_used=v_used, fb_rejected=fb_rejected, lk_failed=lk_failed, seq0=f0.seq,
             seq1=f1.seq)
+
+    def _stood_still(self, uv0: Arr, uv1: Arr, uv1_pred: Arr, P0: Arr, R0: Arr,
+                     v_ned: ArrayLike | None, dt: float, d_bound_m: float | None) -> bool:
+        """The points moved (median) less than ``frozen_ratio`` of the motion predicted: from the
+        gyro and the last flow (the LK prediction), or from the velocity over at most
+        ``d_bound_m``, whichever is larger."""
+        p = self.params
+        moved = float(np.median(np.linalg.norm(uv1 - uv0, axis=1)))
+        expected = float(np.median(np.linalg.norm(uv1_pred - uv0, axis=1)))
+        if v_ned is not None and d_bound_m is not None and d_bound_m > 0.0:
+            v_b = R0.T @ np.asarray(v_ned, dtype=float)
+            # translational flow of a point seen along p: (v - <v, p> p) / range, range <= d/<p, e>
+            # for a plane at d below; bounded below by its component across the line of sight
+            v_perp = v_b - np.outer(P0 @ v_b, np.ones(3)) * P0
+            f_px = 0.5 * (self.camera.fx + self.camera.fy)
+            speed = np.maximum(np.linalg.norm(v_perp, axis=1) - p.frozen_speed_margin_mps, 0.0)
+            flow_px = speed * dt * f_px / d_bound_m
+            expected = max(expected, float(np.median(flow_px)))
+        return expected >= p.frozen_min_expected_px and moved < p.frozen_ratio * expected
 
     def _fit_window(self, axis_ned: Arr, P: Arr, F: Arr, Rm: Arr,
                     course_ned: ArrayLike | None, R0: Arr, n_visible: int,

@@ -54,6 +54,16 @@ class FrontEndParams:
     measurement)"""
     min_coverage: float = 0.05
     max_dt_s: float = 0.25
+    min_contrast: float = 4.0
+    """grey-level standard deviation below which an image shows nothing to track"""
+    frozen_ratio: float = 0.2
+    """a pair is frozen when the points moved less than this fraction of the motion predicted
+    from the gyro, the last flow and the velocity ..."""
+    frozen_min_expected_px: float = 0.5
+    """... provided that predicted motion is at least this large (hovering still is not frozen)"""
+    frozen_speed_margin_mps: float = 0.15
+    """the velocity's part of the prediction counts only the speed beyond this (its noise: a
+    vehicle standing on the ground reads a few cm/s)"""
     """frames further apart than this are not paired"""
     huber_k: float = 1.5
     reject_k: float = 4.0

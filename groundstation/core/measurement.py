@@ -45,6 +45,11 @@ class FrontEndStatus(enum.Enum):
     """too little of the window in the image"""
     TOO_FEW_POINTS = "too_few_points"
     """too few points survived tracking and outlier rejection"""
+    NO_TEXTURE = "no_texture"
+    """too little contrast to track anything (a covered lens, darkness, fog): no flow"""
+    FROZEN = "frozen"
+    """the image repeats the previous one, or stands still while the gyro or the velocity says
+    it must move (a stuck camera or encoder): no flow, never a measurement of w = 0"""
     FIT_FAILED = "fit_failed"
 
 

@@ -22,6 +22,8 @@ from groundstation.flight.records import FlowResult
 from groundstation.ports import VideoFrame
 
 LATENCY_REFRESH_S = 2.0
+FROZEN_D_FACTOR = 3.0
+"""the frozen-video test bounds the distance by this many times the estimate plus 3 sigma"""
 
 
 class VisionChain:
@@ -39,6 +41,9 @@ class VisionChain:
         self.frame_clock = FrameClock(1.0 / cfg.video.frame_rate_hz)
         self.rejected = 0
         """flow measurements the estimator refused (innovation gate)"""
+        self._d_bound_m: float | None = None
+        """a generous upper bound of the distance (from the last valid estimate), for the frozen
+        test of the front-end; None while there is no valid estimate"""
         a = np.radians(cfg.control.course_deg)
         self.course_ned = np.array([np.cos(a), np.sin(a), 0.0])
 
@@ -68,7 +73,7 @@ class VisionChain:
         t_cap = t_arr - lat
         fe = self._camera_for(frame.image)
         meas = fe.process(frame.image, t_cap, self.history, v_ned=v_ned, course_ned=self.course_ned,
-                          seq=frame.seq)
+                          seq=frame.seq, d_bound_m=self._d_bound_m)
         ok = False
         if meas is not None:
             self.latency.add_image_rate(meas.t0_s + lat, meas.t1_s + lat, meas.omega_img_frd)
@@ -97,7 +102,12 @@ class VisionChain:
 
     def estimate(self, t_s: float) -> TerrainEstimate | None:
         """The terrain state predicted to ``t_s`` (the loop asks once per iteration)."""
-        return self.estimator.estimate(t_s, heading_ned=self.course_ned)
+        est = self.estimator.estimate(t_s, heading_ned=self.course_ned)
+        if est is not None and est.valid and est.d_m > 2.0 * self.cfg.estimator.d_min_m:
+            self._d_bound_m = FROZEN_D_FACTOR * (est.d_m + 3.0 * est.d_sigma_m)
+        elif est is not None and est.valid:  # at its lower clamp: no bound to trust
+            self._d_bound_m = None
+        return est
 
     @property
     def latency_confidence(self) -> float | None:

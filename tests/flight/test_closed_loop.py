@@ -175,3 +175,35 @@ def test_same_seed_same_flight():
     ta = np.array([(p.t_s, p.clearance_m) for p in a[3].truth_points()])
     tb = np.array([(p.t_s, p.clearance_m) for p in b[3].truth_points()])
     assert ta.shape == tb.shape and np.array_equal(ta, tb)
+
+
+@pytest.mark.parametrize("kind", ["freeze", "stuck", "black"])
+def test_camera_fault_is_no_flow_and_a_failsafe_never_a_false_clearance(kind):
+    """Frames keep coming, but they stop showing the motion: the front-end calls them frozen, no
+    flow reaches the estimator (d̂ does not climb, as it did when they were measured as w = 0), and
+    the video failsafe fires within its threshold of the first bad frame's arrival."""
+    t_fault = 30.0
+    overrides = ["sim.camera.dropouts=[]",
+                 f'sim.camera.faults=[{{kind="{kind}", t_s={t_fault}, duration_s=2.0}}]']
+    d_during: list[tuple[float, float]] = []
+
+    def watch(app):
+        est = app.current.estimate
+        if est is not None and est.valid:
+            d_during.append((app.clock.now(), est.d_m))
+
+    cfg, rep, run, sim = _fly("video-dropout", overrides, on_tick=watch)
+    close_run(run, sim)
+    assert rep["collided"] is False
+    fe = run.app.pipeline.vision.frontend
+    assert fe is not None and fe.stats.by_status.get("frozen", 0) >= 25, fe.stats.by_status
+    fs = rep["failsafes"]
+    assert fs and fs[0]["kind"] in (FailsafeKind.VIDEO_STALE.value, FailsafeKind.FLOW_QUALITY.value)
+    t_first_bad = t_fault + cfg.sim.camera.latency_s
+    t_fs = fs[0]["t_s"] + run.app.t_start_s - _t0(run)
+    assert 0.0 < t_fs - t_first_bad <= cfg.failsafe.video_stale_s + 0.1
+    t0 = _t0(run)
+    d_fault = [d for t, d in d_during if t_fault <= t - t0 < t_fault + 2.0]
+    assert d_fault and max(d_fault) < 1.5, d_fault[-5:]
+    states = [t["to"] for t in rep["transitions"]]
+    assert "HOLD" in states and states[-1] == "DISARMED"

@@ -197,10 +197,13 @@ def test_statuses_and_bad_input():
     assert fe.process(scene.render(motion, 5.0), 5.0, hist) is None  # no attitude then
     assert fe.process(scene.render(motion, 5.04), 5.04, hist) is None
     assert fe.status is FrontEndStatus.NO_ATTITUDE
-    blank = np.full_like(img, 128)  # no texture: LK finds nothing
+    blank = np.full_like(img, 128)  # no texture: a covered lens, darkness
     fe.reset()
-    fe.process(blank, 0.1, hist)
-    assert fe.process(blank, 0.14, hist) is None and fe.status is FrontEndStatus.TOO_FEW_POINTS
+    assert fe.process(blank, 0.1, hist) is None and fe.status is FrontEndStatus.NO_TEXTURE
+    textured = scene.render(motion, 0.14)
+    fe.process(textured, 0.14, hist)
+    assert fe.process(textured.copy(), 0.18, hist) is None  # the same image again
+    assert fe.status is FrontEndStatus.FROZEN
     assert fe.stats.by_status["no_attitude"] == 1
 
 
@@ -216,3 +219,66 @@ def test_other_image_sizes_and_distorted_camera():
         e = _rel_errors(scene, motion, ms)
         assert np.median(np.abs(e)) < 0.01
         assert np.all(np.abs(e.mean(axis=0)) < 0.006), e.mean(axis=0)
+
+
+def _frozen_run(scene, motion, n_frames, frozen, *, fresh_noise, v_known=True, d_bound_m=3.0,
+                check_truth=True):
+    """Frames ``frozen`` repeat the image of the frame before them (the same pixels, or the same
+    view with fresh sensor noise: a stuck camera behind a live encoder)."""
+    hist = motion.history(-0.5, n_frames / 25.0 + 0.5, rate_hz=15.0)
+    fe = FlowFrontEnd(FrontEndParams(), scene.camera)
+    rng = np.random.default_rng(3)
+    statuses, t_view = [], 0.0
+    for k in range(n_frames):
+        t = k / 25.0
+        if k not in frozen:
+            t_view = t
+            img = scene.render(motion, t, rng)
+        elif fresh_noise:
+            img = scene.render(motion, t_view, rng)
+        meas = fe.process(img, t, hist, v_ned=motion.v_ned if v_known else None, seq=k,
+                          d_bound_m=d_bound_m)
+        statuses.append(fe.status.value)
+        if meas is not None and check_truth:  # each measurement is of genuine motion: true w
+            w_true = scene.truth_w(motion, meas.t_meas_s)
+            assert np.linalg.norm(meas.main.w_ned - w_true) < 0.05 * np.linalg.norm(w_true)
+    return statuses
+
+
+@pytest.mark.parametrize("fresh_noise", [False, True])
+def test_frozen_frames_are_no_flow_when_the_gyro_says_it_turns(fresh_noise):
+    scene = flat_scene(noise_std=2.0)
+    motion = Motion(np.array([0.0, 0.0, -1.0]), np.array([0.3, 0.0, 0.0]),
+                    amp_rad=(0.08, 0.06, 0.2))
+    frozen = set(range(10, 14))
+    st = _frozen_run(scene, motion, 22, frozen, fresh_noise=fresh_noise, v_known=False,
+                     d_bound_m=None)
+    assert [st[k] for k in sorted(frozen)] == ["frozen"] * len(frozen)
+    # the genuine frames around the freeze are measured, but for the first after it (it pairs
+    # with old content: it ends the freeze and is the next one's reference)
+    assert st[1:10] == ["ok"] * 9 and st[14:] == ["frozen"] + ["ok"] * 7, st
+
+
+def test_frozen_frames_in_straight_flight_are_caught_by_the_velocity():
+    """No rotation at all: only the velocity (over a bounded distance) says the view must move."""
+    scene = flat_scene(noise_std=2.0)
+    motion = Motion(np.array([0.0, 0.0, -1.0]), np.array([0.4, 0.0, 0.0]), amp_rad=(0.0, 0.0, 0.0))
+    frozen = set(range(10, 30))  # longer than the translation prediction lasts (2 max_dt_s)
+    st = _frozen_run(scene, motion, 36, frozen, fresh_noise=True, d_bound_m=3.0)
+    assert st[10:31] == ["frozen"] * 21 and st[31:] == ["ok"] * 5, st
+    # without the velocity bound the late frozen frames would be taken for w = 0
+    st = _frozen_run(scene, motion, 36, frozen, fresh_noise=True, v_known=False, d_bound_m=None,
+                     check_truth=False)
+    assert "ok" in [st[k] for k in range(25, 30)]
+
+
+def test_hovering_still_is_not_frozen():
+    scene = flat_scene(noise_std=2.0)
+    motion = Motion(np.array([0.0, 0.0, -1.0]), np.array([0.0, 0.0, 0.0]), amp_rad=(0.0, 0.0, 0.0))
+    hist = motion.history(-0.5, 2.0, rate_hz=15.0)
+    fe = FlowFrontEnd(FrontEndParams(), scene.camera)
+    rng = np.random.default_rng(4)
+    for k in range(20):
+        fe.process(scene.render(motion, k / 25.0, rng), k / 25.0, hist, v_ned=motion.v_ned,
+                   seq=k, d_bound_m=3.0)
+    assert fe.stats.by_status == {"first_frame": 1, "ok": 19}
