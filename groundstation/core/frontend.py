@@ -174,7 +174,8 @@ class FlowFrontEnd:
         t1 = float(t_capture_s)
         new = _Frame(grey, t1, seq)
         if self._last is not None:
-            return self._while_frozen(new, history, v_ned, window_axis_ned, course_ned, d_bound_m)
+            self._while_frozen(new, history, v_ned, window_axis_ned, course_ned, d_bound_m)
+            return None
         if self._prev is not None and np.array_equal(grey, self._prev.image):
             self._freeze(new)
             return None
@@ -228,7 +229,6 @@ class FlowFrontEnd:
             self._last = None
             self._prev = new
         self._set(FrontEndStatus.FROZEN)
-        return None
 
     # --- internals
     # ---------------------------------------------------------------------------------
