@@ -15,6 +15,7 @@ from typing import Protocol, runtime_checkable
 import numpy as np
 from numpy.typing import NDArray
 
+from groundstation.core.control import ControlLimits
 from groundstation.core.types import (
     AttitudeCommand,
     AttitudeSample,
@@ -46,6 +47,8 @@ class SendTiming:
     """packing the message"""
     write_s: float
     """handing the bytes to the transport"""
+    gate_violations: tuple[str, ...] = ()
+    """the output gate's checks that failed (``core.gate``): the safe hold was sent instead"""
 
 
 @runtime_checkable
@@ -281,9 +284,17 @@ class VehicleLink(Protocol):
         """Newton-to-throttle map for targets: throttle = hover_throttle * thrust_n / hover_thrust_n."""
         ...
 
+    def set_output_limits(self, limits: ControlLimits) -> None:
+        """The tilt and thrust limits of the output gate (the control law's own limits); until set,
+        the widest the configuration allows (60 deg, 0 .. 4 x hover thrust)."""
+        ...
+
     def send_attitude_target(self, cmd: AttitudeCommand) -> SendTiming:
         """Attitude + thrust target (ArduPilot SET_ATTITUDE_TARGET with GUID_OPTIONS bit 3; PX4
-        offboard attitude). Never blocks on the network. Returns how long encoding and writing took."""
+        offboard attitude). Never blocks on the network. Every target goes through the output gate
+        (``core.gate``) as the last step before encoding: a violation sends the safe hold instead,
+        is counted in ``health().counters["gate_violations"]`` and named in the result's
+        ``gate_violations``. Returns how long encoding and writing took."""
         ...
 
     def to_ground_time(self, t_vehicle_s: float) -> float:

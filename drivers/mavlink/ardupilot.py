@@ -35,6 +35,7 @@ from collections.abc import Mapping
 from typing import TYPE_CHECKING
 
 import numpy as np
+from numpy.typing import NDArray
 
 from drivers.mavlink.codec import MAVLinkMessage, mav, msg_id
 from drivers.mavlink.commands import ArduPilotCommands
@@ -44,7 +45,16 @@ from drivers.mavlink.session import IMU_NAMES, RAW_CAPACITY, MavlinkSession
 from drivers.pending import PendingChange
 from drivers.transport import ByteTransport, open_transport
 from groundstation.config.link import LinkConfig
+from groundstation.core.control import ControlLimits
 from groundstation.core.frames import quat_to_rot
+from groundstation.core.gate import (
+    GateResult,
+    gate_command,
+    gate_throttle,
+    safe_hold,
+    widest_limits,
+    yaw_rad_of,
+)
 from groundstation.core.types import AttitudeCommand, FlightMode, VehicleStatus
 from groundstation.ports import (
     AutopilotKind,
@@ -93,6 +103,7 @@ class ArduPilotLink:
         self._low_rates: set[str] = set()
         self._next_rate_check_s = 0.0
         self._hover: tuple[float, float] | None = None
+        self._limits: ControlLimits | None = None
         self._targets_sent = 0
         self._firmware = ""
 
@@ -290,29 +301,57 @@ class ArduPilotLink:
             raise ValueError(f"bad hover map: throttle {hover_throttle}, thrust {hover_thrust_n} N")
         self._hover = (float(hover_throttle), float(hover_thrust_n))
 
+    def set_output_limits(self, limits: ControlLimits) -> None:
+        self._limits = limits
+
     def throttle_for(self, cmd: AttitudeCommand) -> float:
-        """The normalised thrust sent for ``cmd`` (newtons through the hover map, boost undone)."""
+        """The normalised thrust sent for ``cmd`` (newtons through the hover map, boost undone),
+        after the output gate."""
+        return self._gated(cmd)[1]
+
+    def _throttle(self, q_ned_frd: NDArray[np.float64], thrust_n: float) -> float:
+        """Newtons through the hover map, the angle boost undone (not clipped)."""
         if self._hover is None:
             raise CommandRejected("no newton-to-throttle map: call set_hover_throttle() first")
         h, tn = self._hover
-        thr = h * cmd.thrust_n / tn
+        thr = h * thrust_n / tn
         if self.params.angle_boost:
             att = self.session.latest_attitude
             fresh = att is not None and self.clock.now() - att.t_recv_s <= self.cfg.attitude_fresh_s
-            q = att.q_ned_frd if fresh and att is not None else cmd.q_ned_frd
+            q = att.q_ned_frd if fresh and att is not None else q_ned_frd
             c = float(quat_to_rot(q)[2, 2])
             inverted = min(max(10.0 * c, 0.0), 1.0)
             thr = thr * min(max(c, 0.1), 1.0) / inverted if inverted > 0 else 0.0
-        return min(max(thr, 0.0), 1.0)
+        return thr
+
+    def _gated(self, cmd: AttitudeCommand) -> tuple[GateResult, float]:
+        """The output gate (``core.gate``), the last step before encoding: the target and the
+        throttle to send; a violation gives the safe hold (level at the measured heading)."""
+        if self._hover is None:
+            raise CommandRejected("no newton-to-throttle map: call set_hover_throttle() first")
+        h, tn = self._hover
+        limits = self._limits or widest_limits(tn)
+        att = self.session.latest_attitude
+        heading = None if att is None else yaw_rad_of(att.q_ned_frd)
+        g = gate_command(cmd, limits, tn, heading)
+        thr, bad = gate_throttle(self._throttle(g.q_ned_frd, g.thrust_n), h)
+        if bad:
+            hold = safe_hold(limits, tn, heading)
+            g = GateResult(hold.q_ned_frd, hold.thrust_n, g.violations + bad)
+            thr, _ = gate_throttle(self._throttle(hold.q_ned_frd, hold.thrust_n), h)
+        return g, thr
 
     def send_attitude_target(self, cmd: AttitudeCommand) -> SendTiming:
-        """SET_ATTITUDE_TARGET (quaternion + thrust, rates ignored). ``encode_s`` covers the
-        thrust map and packing, ``write_s`` the transport write."""
+        """SET_ATTITUDE_TARGET (quaternion + thrust, rates ignored), through the output gate.
+        ``encode_s`` covers the gate, the thrust map and packing, ``write_s`` the transport write."""
         t0 = time.perf_counter()
         s = self.session
-        thr = self.throttle_for(cmd)
-        q = np.asarray(cmd.q_ned_frd, dtype=float)
-        q = q / np.linalg.norm(q)
+        g, thr = self._gated(cmd)
+        if g.violations:
+            with s.lock:
+                s.counters["gate_violations"] += 1
+            log.warning("output gate: %s in %r: safe hold sent", ",".join(g.violations), cmd)
+        q = g.q_ned_frd
         t_boot_ms = int(max(0.0, s.sync.to_vehicle(self.clock.now())) * 1000.0) & 0xFFFFFFFF
         raw = s.codec.encode("set_attitude_target", t_boot_ms, s.target_system or 0,
                              s.target_component, 0b00000111,
@@ -321,7 +360,7 @@ class ArduPilotLink:
         encode_s = time.perf_counter() - t0
         write_s = s.send(raw)
         self._targets_sent += 1
-        return SendTiming(encode_s, write_s)
+        return SendTiming(encode_s, write_s, g.violations)
 
     # --- time, status, health -----------------------------------------------------------------
 

@@ -73,7 +73,7 @@ class MavlinkSession:
         self.samples: deque[LinkSample] = deque(maxlen=100000)
         self.counters: dict[str, int] = {
             "foreign_system": 0, "other_component": 0, "nonfinite": 0, "out_of_order": 0,
-            "handler_errors": 0, "statustext": 0, "dropped_samples": 0,
+            "handler_errors": 0, "statustext": 0, "dropped_samples": 0, "gate_violations": 0,
         }
         self.target_system: int | None = cfg.target_system or None
         self.target_component = 1

@@ -35,8 +35,6 @@ import time
 from collections.abc import Mapping
 from typing import TYPE_CHECKING, Any
 
-import numpy as np
-
 from drivers.pending import PendingChange
 from drivers.px4 import convert
 from drivers.px4.commands import Px4Commands
@@ -45,7 +43,9 @@ from drivers.px4.offboard import Px4Offboard
 from drivers.px4.params import Px4Params
 from drivers.px4.telemetry import Px4Telemetry
 from groundstation.config.link import LinkConfig
+from groundstation.core.control import ControlLimits
 from groundstation.core.frames import quat_to_euler
+from groundstation.core.gate import GateResult, gate_command, gate_throttle, safe_hold, widest_limits
 from groundstation.core.types import AttitudeCommand, FlightMode, VehicleStatus
 from groundstation.ports import (
     AutopilotKind,
@@ -98,6 +98,7 @@ class Px4Link:
         self._direct: Px4Direct | None = None
         self._identity: VehicleIdentity | None = None
         self._hover: tuple[float, float] | None = None
+        self._limits: ControlLimits | None = None
         self._requested: dict[str, float] = {}
         self._targets_sent = 0
         self._sdk: Mavsdk | None = None
@@ -254,23 +255,39 @@ class Px4Link:
             raise ValueError(f"bad hover map: throttle {hover_throttle}, thrust {hover_thrust_n} N")
         self._hover = (float(hover_throttle), float(hover_thrust_n))
 
+    def set_output_limits(self, limits: ControlLimits) -> None:
+        self._limits = limits
+
     def send_attitude_target(self, cmd: AttitudeCommand) -> SendTiming:
-        """Offboard attitude (degrees) + normalised thrust; PX4 applies no angle boost.
-        ``encode_s`` covers the thrust map and the conversion to angles, ``write_s`` the call
-        handing the setpoint to MAVSDK (which sends it from its own thread)."""
+        """Offboard attitude (degrees) + normalised thrust; PX4 applies no angle boost. The output
+        gate (``core.gate``) is the last step before the conversion: a violation sends the safe
+        hold (level at the measured heading, hover thrust). ``encode_s`` covers the gate, the
+        thrust map and the conversion to angles, ``write_s`` the call handing the setpoint to
+        MAVSDK (which sends it from its own thread)."""
         t0 = time.perf_counter()
         if self._system is None or self._offboard is None:
             raise LinkLost("not connected")
         if self._hover is None:
             raise CommandRejected("no newton-to-throttle map: call set_hover_throttle() first")
         h, tn = self._hover
-        thr = min(max(h * cmd.thrust_n / tn, 0.0), 1.0)
-        roll, pitch, yaw = quat_to_euler(np.asarray(cmd.q_ned_frd, dtype=float))
+        limits = self._limits or widest_limits(tn)
+        heading = self._tel.heading_rad
+        g = gate_command(cmd, limits, tn, heading)
+        thr, bad = gate_throttle(h * g.thrust_n / tn, h)
+        if bad:
+            hold = safe_hold(limits, tn, heading)
+            g = GateResult(hold.q_ned_frd, hold.thrust_n, g.violations + bad)
+            thr, _ = gate_throttle(h * hold.thrust_n / tn, h)
+        if g.violations:
+            with self._tel.lock:
+                self._tel.counters["gate_violations"] += 1
+            log.warning("output gate: %s in %r: safe hold sent", ",".join(g.violations), cmd)
+        roll, pitch, yaw = quat_to_euler(g.q_ned_frd)
         roll_deg, pitch_deg, yaw_deg = math.degrees(roll), math.degrees(pitch), math.degrees(yaw)
         encode_s = time.perf_counter() - t0
         write_s = self._offboard.set_attitude(roll_deg, pitch_deg, yaw_deg, thr)
         self._targets_sent += 1
-        return SendTiming(encode_s, write_s)
+        return SendTiming(encode_s, write_s, g.violations)
 
     # --- time, status, health -----------------------------------------------------------------
 

@@ -23,6 +23,7 @@ from drivers.pending import PendingChange
 from drivers.px4 import convert
 from drivers.rates import RateMeter
 from groundstation.config.link import LinkConfig
+from groundstation.core.gate import yaw_rad_of
 from groundstation.core.types import FlightMode, StatusText, VehicleStatus
 from groundstation.ports import Clock, LinkEvent, LinkEventKind, LinkLost, LinkSample
 
@@ -52,7 +53,9 @@ class Px4Telemetry:
         self.sync = ClockSync(cfg.timesync_window, cfg.reboot_backjump_s)
         self.meter = RateMeter(cfg.rate_window_s)
         self.counters = {"nonfinite": 0, "out_of_order": 0, "callback_errors": 0,
-                         "foreign_system": 0, "statustext": 0}
+                         "foreign_system": 0, "statustext": 0, "gate_violations": 0}
+        self.heading_rad: float | None = None
+        """ZYX yaw of the latest attitude (the output gate's safe hold keeps it)"""
         self.received = 0
         self.last_rx_s: float | None = None
         self.last_hb_s: float | None = None
@@ -127,7 +130,9 @@ class Px4Telemetry:
         self.meter.tick("ATTITUDE_QUATERNION", t)
         t_meas = self._stamp("attitude", int(q.timestamp_us), t)
         if t_meas is not None:
-            self.samples.append(convert.attitude(q, self._rates, t_meas, t))
+            a = convert.attitude(q, self._rates, t_meas, t)
+            self.heading_rad = yaw_rad_of(a.q_ned_frd)
+            self.samples.append(a)
 
     def _on_imu(self, m: Any, t: float) -> None:
         self.meter.tick("HIGHRES_IMU", t)

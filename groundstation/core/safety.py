@@ -21,6 +21,8 @@ class FailsafeKind(enum.Enum):
     LYAPUNOV_RISING = "lyapunov_rising"
     PILOT_OVERRIDE = "pilot_override"
     VEHICLE_DISARMED = "vehicle_disarmed"
+    OUTPUT_GATE = "output_gate"
+    """a target failed the output gate (core.gate): the driver sent the safe hold instead"""
 
 
 @dataclass(frozen=True)

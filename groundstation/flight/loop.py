@@ -294,10 +294,13 @@ class FlightApp:
         try:
             # the newton-to-throttle map follows the in-flight hover estimate
             self.link.set_hover_throttle(self.pipeline.hover_throttle, self.pipeline.hover_thrust_n)
+            # the driver's output gate checks against the law's own tilt and thrust limits
+            self.link.set_output_limits(self.pipeline.commander.limits)
             sent = self.link.send_attitude_target(cmd)
         except LinkError as exc:
             log.warning("target not sent: %s", exc)
             return None
+        self.supervisor.on_gate_violation(t, sent.gate_violations)
         self.stats.commands_sent += 1
         self._last_cmd_t = t
         return sent

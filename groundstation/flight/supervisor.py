@@ -68,6 +68,7 @@ class Supervisor:
     _mode_requested_s: float = 0.0
     _takeoff_height: float = 0.0
     _preflight_bad_since: float | None = None
+    _gate_fault: bool = False
 
     _outbox: list[Action] = field(default_factory=list)
 
@@ -370,6 +371,18 @@ class Supervisor:
         self._set_mode(t, fm, reason)
         target = state or (FlightState.LANDING if fm is FlightMode.LAND else FlightState.ABORTED)
         self.fsm.go(t, target, f"{reason}: vehicle to {fm.value}")
+
+    def on_gate_violation(self, t: float, violations: tuple[str, ...]) -> None:
+        """The driver's output gate replaced a target by the safe hold: a fault, recorded once per
+        run of consecutive violations (the next target that passes ends the run)."""
+        if not violations:
+            self._gate_fault = False
+            return
+        if self._gate_fault:
+            return
+        self._gate_fault = True
+        self._failsafe(t, FailsafeKind.OUTPUT_GATE, "safe hold sent (level, hover thrust)",
+                       "target failed the output gate: " + ", ".join(violations))
 
     def _failsafe(self, t: float, kind: FailsafeKind, action: str, reason: str) -> None:
         self.failsafes.append(FailsafeEvent(t, kind, action, reason))
