@@ -52,6 +52,12 @@ class GateResult:
         return not self.violations
 
 
+def _norm(q: Arr) -> float:
+    """Euclidean norm of a finite vector without overflow (1e300 components)."""
+    m = float(np.max(np.abs(q))) if q.size else 0.0
+    return 0.0 if m == 0.0 else m * float(np.sqrt(np.sum((q / m) ** 2)))
+
+
 def tilt_rad(q_wxyz: Arr) -> float:
     """Angle between body z and NED down of a unit quaternion: arccos(R[2, 2]), R[2, 2] = 1 − 2(x² + y²)."""
     _, x, y, _ = (float(v) for v in q_wxyz)
@@ -67,8 +73,8 @@ def yaw_rad_of(q_wxyz: object) -> float | None:
         return None
     if q.shape != (4,) or not np.all(np.isfinite(q)):
         return None
-    n = float(np.linalg.norm(q))
-    if not 1e-6 < n < 1e150:
+    n = _norm(q)
+    if not 1e-6 < n:
         return None
     w, x, y, z = q / n
     yaw = math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
@@ -96,9 +102,9 @@ def check_target(q_wxyz: object, thrust_n: object, limits: ControlLimits) -> tup
         out.append("q_shape")
     elif not np.all(np.isfinite(q)):
         out.append("q_nonfinite")
-    elif abs(float(np.sqrt(q @ q)) - 1.0) > NORM_TOL:
+    elif abs(_norm(q) - 1.0) > NORM_TOL:
         out.append("q_norm")
-    elif tilt_rad(q / float(np.sqrt(q @ q))) > limits.tilt_max_rad + TILT_TOL_RAD:
+    elif tilt_rad(q / _norm(q)) > limits.tilt_max_rad + TILT_TOL_RAD:
         out.append("tilt")
     try:
         t = float(thrust_n)  # type: ignore[arg-type]
@@ -123,7 +129,7 @@ def gate_target(q_wxyz: object, thrust_n: object, limits: ControlLimits, hover_t
         hold = safe_hold(limits, hover_thrust_n, heading)
         return GateResult(hold.q_ned_frd, hold.thrust_n, violations)
     q = np.asarray(q_wxyz, dtype=float).reshape(4)
-    q = q / float(np.sqrt(q @ q))
+    q = q / _norm(q)
     q.setflags(write=False)
     t = min(max(float(thrust_n), limits.thrust_min_n), limits.thrust_max_n)  # type: ignore[arg-type]
     return GateResult(q, t)
