@@ -195,7 +195,8 @@ class LinkHealth:
     """t_ground = t_vehicle + offset"""
     messages_received: int = 0
     invalid_messages: int = 0
-    """samples dropped for NaN/inf, bad shapes, wrong source or time going backwards"""
+    """samples dropped for NaN/inf, values beyond the physical bounds (``core.plausibility``), bad
+    shapes, wrong source or time going backwards"""
     bad_bytes: int = 0
     """bytes or frames the parser rejected"""
     reboots_detected: int = 0

@@ -380,8 +380,8 @@ class ArduPilotLink:
             c = dict(s.counters, bad_frames=s.codec.bad_frames, unknown_messages=s.codec.unknown,
                      future_clamped=s.sync.future_clamped, timesync_stale=s.sync.stale_replies,
                      raw_dropped=s.raw_dropped)
-            invalid = (c["foreign_system"] + c["nonfinite"] + c["out_of_order"]
-                       + c["handler_errors"])
+            invalid = (c["foreign_system"] + c["nonfinite"] + c["implausible"]
+                       + c["out_of_order"] + c["handler_errors"])
             hb_age = math.inf if s.last_hb_s is None else now - s.last_hb_s
             return LinkHealth(
                 t_s=now, connected=s.connected, heartbeat_age_s=hb_age,

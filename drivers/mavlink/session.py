@@ -36,6 +36,12 @@ from drivers.mavlink.codec import MavCodec, MAVLinkMessage, mav
 from drivers.rates import RateMeter
 from drivers.transport import ByteTransport
 from groundstation.config.link import LinkConfig
+from groundstation.core.plausibility import (
+    PositionTrack,
+    SensorBounds,
+    check_sample,
+    implausible_time,
+)
 from groundstation.core.types import AttitudeSample, StatusText
 from groundstation.ports import (
     Clock,
@@ -74,6 +80,7 @@ class MavlinkSession:
         self.counters: dict[str, int] = {
             "foreign_system": 0, "other_component": 0, "nonfinite": 0, "out_of_order": 0,
             "handler_errors": 0, "statustext": 0, "dropped_samples": 0, "gate_violations": 0,
+            "implausible": 0,
         }
         self.target_system: int | None = cfg.target_system or None
         self.target_component = 1
@@ -83,6 +90,9 @@ class MavlinkSession:
         self.connected = False
         self.messages_received = 0
         self.latest_attitude: AttitudeSample | None = None
+        self.bounds = SensorBounds()
+        """physical bounds: samples beyond them are dropped and counted ("implausible")"""
+        self._positions = PositionTrack()
         self.recent_texts: deque[StatusText] = deque(maxlen=64)
         self._raw: deque[RawMessage] = deque(maxlen=max(1, raw_capacity))
         self._raw_lock = threading.Lock()
@@ -253,6 +263,9 @@ class MavlinkSession:
             if not np.isfinite(tv):
                 self.counters["nonfinite"] += 1
                 return
+            if implausible_time(tv, self.bounds) is not None:
+                self.counters["implausible"] += 1
+                return
             before = self.sync.reboots
             stamped = self.sync.stamp(kind, tv, t)
             if self.sync.reboots != before:
@@ -270,6 +283,11 @@ class MavlinkSession:
             self.counters["nonfinite"] += 1
             return
         for s in out:
+            why, self._positions = check_sample(s, self.bounds, self._positions)
+            if why is not None:
+                self.counters["implausible"] += 1
+                log.debug("dropped %s: %s", kind, why)
+                continue
             if isinstance(s, AttitudeSample):
                 self.latest_attitude = s
             self._push(s)

@@ -309,7 +309,7 @@ class Px4Link:
                 c["callback_errors"] += self._direct.send_errors
             if self._sdk is not None:
                 c["foreign_system"] = max(c["foreign_system"], self._sdk.system_count() - 1)
-            invalid = (c["nonfinite"] + c["out_of_order"] + c["callback_errors"]
+            invalid = (c["nonfinite"] + c["implausible"] + c["out_of_order"] + c["callback_errors"]
                        + c["foreign_system"])
             hb_age = math.inf if tel.last_hb_s is None else now - tel.last_hb_s
             return LinkHealth(

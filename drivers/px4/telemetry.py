@@ -24,6 +24,13 @@ from drivers.px4 import convert
 from drivers.rates import RateMeter
 from groundstation.config.link import LinkConfig
 from groundstation.core.gate import yaw_rad_of
+from groundstation.core.plausibility import (
+    Checked,
+    PositionTrack,
+    SensorBounds,
+    check_sample,
+    implausible_time,
+)
 from groundstation.core.types import FlightMode, StatusText, VehicleStatus
 from groundstation.ports import Clock, LinkEvent, LinkEventKind, LinkLost, LinkSample
 
@@ -53,7 +60,10 @@ class Px4Telemetry:
         self.sync = ClockSync(cfg.timesync_window, cfg.reboot_backjump_s)
         self.meter = RateMeter(cfg.rate_window_s)
         self.counters = {"nonfinite": 0, "out_of_order": 0, "callback_errors": 0,
-                         "foreign_system": 0, "statustext": 0, "gate_violations": 0}
+                         "foreign_system": 0, "statustext": 0, "gate_violations": 0, "implausible": 0}
+        self.bounds = SensorBounds()
+        """physical bounds: samples beyond them are dropped and counted ("implausible")"""
+        self._positions = PositionTrack()
         self.heading_rad: float | None = None
         """ZYX yaw of the latest attitude (the output gate's safe hold keeps it)"""
         self.received = 0
@@ -112,6 +122,9 @@ class Px4Telemetry:
     def _stamp(self, stream: str, t_us: int, t: float) -> float | None:
         if not t_us:
             return t
+        if implausible_time(t_us * 1e-6, self.bounds) is not None:
+            self.counters["implausible"] += 1
+            return None
         before = self.sync.reboots
         out = self.sync.stamp(stream, t_us * 1e-6, t)
         if self.sync.reboots != before:
@@ -123,6 +136,19 @@ class Px4Telemetry:
             self.counters["out_of_order"] += 1
         return out
 
+    def _plausible(self, s: Checked) -> bool:
+        """Within the physical bounds (``core.plausibility``); else counted ("implausible")."""
+        why, self._positions = check_sample(s, self.bounds, self._positions)
+        if why is None:
+            return True
+        self.counters["implausible"] += 1
+        log.debug("dropped %s: %s", type(s).__name__, why)
+        return False
+
+    def _push(self, s: Checked) -> None:
+        if self._plausible(s):
+            self.samples.append(s)
+
     def _on_rates(self, r: Any, t: float) -> None:
         self._rates = r
 
@@ -131,14 +157,15 @@ class Px4Telemetry:
         t_meas = self._stamp("attitude", int(q.timestamp_us), t)
         if t_meas is not None:
             a = convert.attitude(q, self._rates, t_meas, t)
-            self.heading_rad = yaw_rad_of(a.q_ned_frd)
-            self.samples.append(a)
+            if self._plausible(a):
+                self.heading_rad = yaw_rad_of(a.q_ned_frd)
+                self.samples.append(a)
 
     def _on_imu(self, m: Any, t: float) -> None:
         self.meter.tick("HIGHRES_IMU", t)
         t_meas = self._stamp("imu", int(m.timestamp_us), t)
         if t_meas is not None:
-            self.samples.append(convert.imu(m, t_meas, t))
+            self._push(convert.imu(m, t_meas, t))
 
     def _untimed(self, t: float) -> float:
         rtt = self.sync.rtt_s
@@ -146,17 +173,17 @@ class Px4Telemetry:
 
     def _on_velocity(self, v: Any, t: float) -> None:
         self.meter.tick("GLOBAL_POSITION_INT", t)
-        self.samples.append(convert.velocity(v, self._untimed(t), t))
+        self._push(convert.velocity(v, self._untimed(t), t))
 
     def _on_posvel(self, pv: Any, t: float) -> None:
         self.meter.tick("LOCAL_POSITION_NED", t)
         tm = self._untimed(t)
-        self.samples.append(convert.position(pv.position, tm, t))
-        self.samples.append(convert.velocity(pv.velocity, tm, t))
+        self._push(convert.position(pv.position, tm, t))
+        self._push(convert.velocity(pv.velocity, tm, t))
 
     def _on_battery(self, b: Any, t: float) -> None:
         self.meter.tick("BATTERY_STATUS", t)
-        self.samples.append(convert.battery(b, t))
+        self._push(convert.battery(b, t))
 
     def _on_text(self, s: Any, t: float) -> None:
         st = convert.status_text(s, t)

@@ -116,6 +116,10 @@ class FilterState:
     """consecutive velocity updates rejected by the gate"""
     n_velocity: int = 0
     """velocity updates applied"""
+    n_velocity_implausible: int = 0
+    """velocity measurements beyond ``max_speed_mps`` (rejected, never forced through)"""
+    n_input_rejected: int = 0
+    """IMU inputs beyond ``max_specific_force_mps2`` (ignored)"""
 
 
 def _evolve(s: FilterState, **changes: object) -> FilterState:
@@ -211,10 +215,13 @@ def set_attitude(s: FilterState, t_s: float, R_ned_frd: Arr, omega_frd: Arr) -> 
 def apply_imu(s: FilterState, t_s: float, accel_frd: ArrayLike, p: FilterParams) -> FilterState:
     """Propagate to ``t_s`` and hold ``a = R f + g e3`` (R: held attitude advanced by its rate)."""
     s = propagate(s, t_s, p)
+    f = np.asarray(accel_frd, dtype=float)
+    if not (np.all(np.isfinite(f)) and float(np.linalg.norm(f)) <= p.max_specific_force_mps2):
+        return _evolve(s, n_input_rejected=s.n_input_rejected + 1)  # the held input stays
     if s.R_ned_frd is None or s.omega_frd is None or t_s - s.t_att_s > p.max_input_age_s:
         return _evolve(s, a_ned=None)
     R = s.R_ned_frd @ so3_exp(s.omega_frd * (float(t_s) - s.t_att_s))
-    a = R @ np.asarray(accel_frd, dtype=float) + np.array([0.0, 0.0, GRAVITY_MPS2])
+    a = R @ f + np.array([0.0, 0.0, GRAVITY_MPS2])
     return _evolve(s, a_ned=a, t_input_s=float(t_s))
 
 
@@ -251,6 +258,11 @@ def update_velocity(s: FilterState, t_s: float, v_ned: ArrayLike, p: FilterParam
     sig = p.velocity_sigma_mps if sigma_mps is None else float(sigma_mps)
     z = np.asarray(v_ned, dtype=float)
     Rv = sig * sig * np.eye(3)
+    if not (np.all(np.isfinite(z)) and float(np.linalg.norm(z)) <= p.max_speed_mps):
+        y = np.where(np.isfinite(z), z, 0.0) - s.x[I_V]
+        info = UpdateInfo(kind="velocity", t_s=float(t_s), innovation=y, S=H @ s.P @ H.T + Rv,
+                          nis=float("inf"), dof=3, accepted=False)
+        return _evolve(s, n_velocity_implausible=s.n_velocity_implausible + 1), info
     s2, info = _ekf_update(s, z, s.x[I_V], H, Rv, "velocity", t_s, True, p)
     if info.accepted:
         return _evolve(s2, t_last_velocity_s=float(t_s), vel_rejections=0,

@@ -57,10 +57,17 @@ class FilterParams:
     """the distance is initialised once the speed is known to this fraction (linearisation point)"""
     max_input_age_s: float = 0.5
     """an IMU input older than this is no longer held (constant-velocity model)"""
+    max_specific_force_mps2: float = 16.0 * 9.80665
+    """an IMU specific force beyond this (the usual ±16 g full scale) is not an input: the held one
+    stays (``core.plausibility`` drops it at the decoder already; this is the estimator's own gate)"""
+    max_speed_mps: float = 60.0
+    """a velocity measurement beyond this is rejected always, never applied by the
+    ``reset_after_rejections`` path that lets a persistent, plausible disagreement through"""
 
     def __post_init__(self) -> None:
         positive = ("d_init_m", "rho_sigma_init_1pm", "v_sigma_init_mps", "grad_sigma_init",
-                    "d_min_m", "velocity_sigma_mps", "flow_cov_scale", "grad_max")
+                    "d_min_m", "velocity_sigma_mps", "flow_cov_scale", "grad_max",
+                    "max_specific_force_mps2", "max_speed_mps")
         for name in positive:
             if not getattr(self, name) > 0.0:
                 raise ValueError(f"FilterParams.{name} must be > 0")

@@ -18,6 +18,7 @@ from __future__ import annotations
 from groundstation.config import Config
 from groundstation.core.estimator import TerrainEstimate
 from groundstation.core.frames import quat_to_rot, yaw_of
+from groundstation.core.plausibility import PositionTrack, SensorBounds, check_sample
 from groundstation.core.theory import lyapunov
 from groundstation.core.types import (
     AttitudeCommand,
@@ -42,11 +43,21 @@ class Pipeline:
         self.telemetry = Telemetry(cfg)
         self.vision = VisionChain(cfg)
         self.commander = Commander(cfg)
+        self.bounds = SensorBounds()
+        self.implausible_dropped = 0
+        """samples beyond the physical bounds that reached the pipeline (the drivers drop them
+        already; replay or another source may not)"""
+        self._positions = PositionTrack()
 
     # --- inputs ---------------------------------------------------------------------------------
 
     def on_sample(self, s: LinkSample) -> None:
         tel = self.telemetry
+        if isinstance(s, AttitudeSample | ImuSample | VelocitySample | PositionSample | BatterySample):
+            why, self._positions = check_sample(s, self.bounds, self._positions)
+            if why is not None:
+                self.implausible_dropped += 1
+                return
         if isinstance(s, AttitudeSample):
             self.vision.add_attitude(s)
             tel.on_attitude(s)
