@@ -58,9 +58,9 @@ def _norm(q: Arr) -> float:
     return 0.0 if m == 0.0 else m * float(np.sqrt(np.sum((q / m) ** 2)))
 
 
-def tilt_rad(q_wxyz: Arr) -> float:
+def tilt_rad(q_wxyz: Arr | tuple[float, ...]) -> float:
     """Angle between body z and NED down of a unit quaternion: arccos(R[2, 2]), R[2, 2] = 1 − 2(x² + y²)."""
-    _, x, y, _ = (float(v) for v in q_wxyz)
+    x, y = float(q_wxyz[1]), float(q_wxyz[2])
     c = 1.0 - 2.0 * (x * x + y * y)
     return math.acos(min(max(c, -1.0), 1.0))
 
@@ -91,21 +91,31 @@ def safe_hold(limits: ControlLimits, hover_thrust_n: float, heading_rad: float |
     return GateResult(q, float(thrust))
 
 
-def check_target(q_wxyz: object, thrust_n: object, limits: ControlLimits) -> tuple[str, ...]:
-    """The checks of the module docstring on a raw quaternion and thrust; empty when they pass."""
-    out: list[str] = []
+def _as_quat(q_wxyz: object) -> tuple[float, float, float, float] | None:
+    """Four Python floats, None when ``q_wxyz`` is not four numbers (scalar math: the hot path)."""
     try:
-        q = np.asarray(q_wxyz, dtype=float).reshape(-1)
+        vals = np.asarray(q_wxyz, dtype=float).reshape(-1).tolist()
     except (TypeError, ValueError, OverflowError):
-        q = np.zeros(0)
-    if q.shape != (4,):
+        return None
+    if len(vals) != 4:
+        return None
+    return (vals[0], vals[1], vals[2], vals[3])
+
+
+def _check(q: tuple[float, float, float, float] | None, thrust_n: object,
+           limits: ControlLimits) -> tuple[tuple[str, ...], float]:
+    out: list[str] = []
+    n = math.nan
+    if q is None:
         out.append("q_shape")
-    elif not np.all(np.isfinite(q)):
+    elif not all(math.isfinite(v) for v in q):
         out.append("q_nonfinite")
-    elif abs(_norm(q) - 1.0) > NORM_TOL:
-        out.append("q_norm")
-    elif tilt_rad(q / _norm(q)) > limits.tilt_max_rad + TILT_TOL_RAD:
-        out.append("tilt")
+    else:
+        n = math.hypot(*q)  # no overflow for 1e300 components
+        if not abs(n - 1.0) <= NORM_TOL:
+            out.append("q_norm")
+        elif tilt_rad((q[0] / n, q[1] / n, q[2] / n, q[3] / n)) > limits.tilt_max_rad + TILT_TOL_RAD:
+            out.append("tilt")
     try:
         t = float(thrust_n)  # type: ignore[arg-type]
     except (TypeError, ValueError, OverflowError):
@@ -115,7 +125,12 @@ def check_target(q_wxyz: object, thrust_n: object, limits: ControlLimits) -> tup
     elif not (limits.thrust_min_n * (1.0 - THRUST_TOL) - THRUST_TOL <= t
               <= limits.thrust_max_n * (1.0 + THRUST_TOL)):
         out.append("thrust_range")
-    return tuple(out)
+    return tuple(out), n
+
+
+def check_target(q_wxyz: object, thrust_n: object, limits: ControlLimits) -> tuple[str, ...]:
+    """The checks of the module docstring on a raw quaternion and thrust; empty when they pass."""
+    return _check(_as_quat(q_wxyz), thrust_n, limits)[0]
 
 
 def gate_target(q_wxyz: object, thrust_n: object, limits: ControlLimits, hover_thrust_n: float,
@@ -123,16 +138,16 @@ def gate_target(q_wxyz: object, thrust_n: object, limits: ControlLimits, hover_t
     """The target to encode for (``q_wxyz``, ``thrust_n``): itself (normalised, clipped into the
     range by rounding) when it passes :func:`check_target`, else :func:`safe_hold` at
     ``heading_rad`` (or, when that is unknown, at the yaw of ``q_wxyz`` if it has one)."""
-    violations = check_target(q_wxyz, thrust_n, limits)
-    if violations:
+    q = _as_quat(q_wxyz)
+    violations, n = _check(q, thrust_n, limits)
+    if violations or q is None:
         heading = heading_rad if heading_rad is not None else yaw_rad_of(q_wxyz)
         hold = safe_hold(limits, hover_thrust_n, heading)
         return GateResult(hold.q_ned_frd, hold.thrust_n, violations)
-    q = np.asarray(q_wxyz, dtype=float).reshape(4)
-    q = q / _norm(q)
-    q.setflags(write=False)
+    qn = np.array(q) / n
+    qn.setflags(write=False)
     t = min(max(float(thrust_n), limits.thrust_min_n), limits.thrust_max_n)  # type: ignore[arg-type]
-    return GateResult(q, t)
+    return GateResult(qn, t)
 
 
 def gate_command(cmd: object, limits: ControlLimits, hover_thrust_n: float,
