@@ -28,7 +28,7 @@ from typing import Protocol, runtime_checkable
 from drivers.pipes import MultiTransport, PipeEnd, pipe_pair
 from drivers.urls import Endpoint, parse_url
 
-__all__ = ["ByteTransport", "Endpoint", "MultiTransport", "PipeEnd", "SerialTransport",
+__all__ = ["ByteTransport", "DatagramTransport", "Endpoint", "MultiTransport", "PipeEnd", "SerialTransport",
            "TcpClientTransport", "TcpServerTransport", "UdpTransport", "open_transport", "parse_url",
            "pipe_pair"]
 
@@ -54,6 +54,16 @@ class ByteTransport(Protocol):
     @property
     def url(self) -> str:
         """Where this end listens or connects (with the bound port resolved)."""
+        ...
+
+
+@runtime_checkable
+class DatagramTransport(ByteTransport, Protocol):
+    """A transport that knows who sent each datagram (UDP): the link uses it to refuse messages
+    carrying the vehicle's ids from another address."""
+
+    def read_datagrams(self) -> list[tuple[tuple[str, int], bytes]]:
+        """Every datagram waiting now with its source address, in arrival order."""
         ...
 
 
@@ -127,10 +137,13 @@ class UdpTransport:
         return list(self._peers)
 
     def read(self) -> bytes:
+        return b"".join(d for _, d in self.read_datagrams())
+
+    def read_datagrams(self) -> list[tuple[tuple[str, int], bytes]]:
         if self._closed:
-            return b""
+            return []
         self._reads += 1
-        chunks = []
+        chunks: list[tuple[tuple[str, int], bytes]] = []
         for _ in range(256):
             try:
                 data, addr = self._sock.recvfrom(UDP_MAX)
@@ -142,8 +155,8 @@ class UdpTransport:
                 break
             if self._server:
                 self._peers[addr] = self._reads
-            chunks.append(data)
-        return b"".join(chunks)
+            chunks.append(((str(addr[0]), int(addr[1])), data))
+        return chunks
 
     def write(self, data: bytes) -> None:
         if self._closed:

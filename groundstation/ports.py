@@ -117,6 +117,22 @@ class LinkEventKind(enum.Enum):
     """a requested stream arrives below (1 - tolerance) x its requested rate (``detail``: which)"""
     IMU_FALLBACK = "imu_fallback"
     """HIGHRES_IMU never came: SCALED_IMU or RAW_IMU requested instead (``detail``)"""
+    SECOND_AUTOPILOT = "second_autopilot"
+    """once locked on the vehicle, another system/component sent an autopilot HEARTBEAT
+    (``detail``: its ids and address); reported once per intruder, counted every time"""
+    SPOOFED_HEARTBEAT = "spoofed_heartbeat"
+    """a HEARTBEAT with the vehicle's own ids from another source address: refused (``detail``)"""
+
+
+class SigningState(enum.Enum):
+    """MAVLink 2 message signing on the link, as the ground station sees it."""
+
+    OFF = "off"
+    """no key: nothing signed, nothing verified"""
+    WAITING = "waiting"
+    """we sign and refuse unsigned messages, but no correctly signed message came back yet"""
+    ON = "on"
+    """we sign, and the vehicle's messages arrive correctly signed"""
 
 
 @dataclass(frozen=True)
@@ -202,6 +218,12 @@ class LinkHealth:
     "unknown_messages", "statustext")"""
     requested_hz: Mapping[str, float] = field(default_factory=dict)
     """rates asked for (after the vehicle's rounding: ArduPilot stores whole milliseconds)"""
+    signing: SigningState = SigningState.OFF
+    other_autopilots: tuple[str, ...] = ()
+    """every other autopilot heard since we locked on the vehicle ("sysid 7 compid 1 from
+    127.0.0.1:5760"); sticky for the session: not empty = pre-flight FAIL"""
+    spoofed: int = 0
+    """messages carrying the vehicle's ids from another source address (refused)"""
 
 
 class VehicleCommands(Protocol):

@@ -41,6 +41,7 @@ from drivers.mavlink.commands import ArduPilotCommands
 from drivers.mavlink.modes import copter_mode, px4_mode
 from drivers.mavlink.params import ArduPilotParams
 from drivers.mavlink.session import IMU_NAMES, RAW_CAPACITY, MavlinkSession
+from drivers.mavlink.signing import SigningError, load_key, wall_timestamp
 from drivers.pending import PendingChange
 from drivers.transport import ByteTransport, open_transport
 from groundstation.config.link import LinkConfig
@@ -135,6 +136,9 @@ class ArduPilotLink:
                                                pending_arm=self._pending_arm)
             self._params = ArduPilotParams(s, self.clock, self.cfg)
             self._s = s
+            key = self._key()
+            if key is not None and not self.cfg.signing_setup:
+                s.enable_signing(key)  # the vehicle already has the key: sign from the first byte
             s.start()
         s = self._s
         s.send_heartbeat()
@@ -142,10 +146,16 @@ class ArduPilotLink:
         hb = s.first_heartbeat
         if not found or hb is None:
             url = s.transport.url
+            refused = s.codec.unsigned_refused + s.codec.bad_signature
             if isinstance(self._source, str):  # ours to close; connect() may be called again
                 self.close()
                 self._s = self._commands = self._params = None
-            raise LinkLost(f"no autopilot HEARTBEAT within {timeout:.1f} s on {url}")
+            why = (f" ({refused} messages refused for a missing or wrong signature: is the "
+                   f"vehicle's key the one in link.signing_key_file? link.signing_setup = true "
+                   f"sends it)") if refused else ""
+            raise LinkLost(f"no autopilot HEARTBEAT within {timeout:.1f} s on {url}{why}")
+        if self.cfg.signing_setup and self.cfg.signing_key_file and not s.codec.signing:
+            self.setup_signing(timeout_s=timeout)
         s.begin_sync()
         s.command_long(mav.MAV_CMD_REQUEST_MESSAGE, [mav.MAVLINK_MSG_ID_AUTOPILOT_VERSION])
         self.params.request("ATC_ANGLE_BOOST")
@@ -157,6 +167,30 @@ class ArduPilotLink:
                                          int(hb.type), self._firmware)
         log.info("connected: %s", self._identity)
         return self._identity
+
+    # --- signing ------------------------------------------------------------------------------
+
+    def _key(self) -> bytes | None:
+        return load_key(self.cfg.signing_key_file) if self.cfg.signing_key_file else None
+
+    def setup_signing(self, key: bytes | None = None, timeout_s: float = 5.0) -> None:
+        """Give the vehicle our signing key (SETUP_SIGNING, sent unsigned: the vehicle has no key
+        yet, so use a link you trust), then sign everything and refuse what is not signed.
+        ``SigningError`` when no correctly signed message comes back within ``timeout_s``."""
+        s = self.session
+        key = key if key is not None else self._key()
+        if key is None:
+            raise SigningError("no signing key: set link.signing_key_file")
+        with s.lock:
+            raw = s.codec.encode("setup_signing", s.target_system or 0, s.target_component,
+                                 list(key), wall_timestamp())
+            s.send(raw, keep=False)  # the key must not reach the .tlog
+            s.enable_signing(key)
+        before = s.codec.signed_accepted
+        if not s.wait_until(lambda: s.codec.signed_accepted > before, timeout_s):
+            raise SigningError(f"SETUP_SIGNING sent, but no signed message came back within "
+                               f"{timeout_s:.1f} s ({s.codec.unsigned_refused} unsigned refused)")
+        log.info("MAVLink signing on: the vehicle signs with our key")
 
     def close(self) -> None:
         if self._s is not None:
@@ -340,9 +374,10 @@ class ArduPilotLink:
         with s.lock:
             c = dict(s.counters, bad_frames=s.codec.bad_frames, unknown_messages=s.codec.unknown,
                      future_clamped=s.sync.future_clamped, timesync_stale=s.sync.stale_replies,
-                     raw_dropped=s.raw_dropped)
+                     raw_dropped=s.raw_dropped, unsigned_refused=s.codec.unsigned_refused,
+                     bad_signature=s.codec.bad_signature, signed_accepted=s.codec.signed_accepted)
             invalid = (c["foreign_system"] + c["nonfinite"] + c["out_of_order"]
-                       + c["handler_errors"])
+                       + c["handler_errors"] + c["spoofed_source"])
             hb_age = math.inf if s.last_hb_s is None else now - s.last_hb_s
             return LinkHealth(
                 t_s=now, connected=s.connected, heartbeat_age_s=hb_age,
@@ -350,7 +385,9 @@ class ArduPilotLink:
                 clock_offset_s=s.sync.offset if s.sync.synced else None,
                 messages_received=s.messages_received, invalid_messages=invalid,
                 bad_bytes=s.codec.bad_bytes, reboots_detected=s.sync.reboots,
-                targets_sent=self._targets_sent, counters=c, requested_hz=dict(self._requested))
+                targets_sent=self._targets_sent, counters=c, requested_hz=dict(self._requested),
+                signing=s.signing_state, other_autopilots=tuple(s.other_autopilots.values()),
+                spoofed=c["spoofed_source"])
 
 
 if TYPE_CHECKING:

@@ -12,6 +12,15 @@ Two ways to run, same code:
 Nothing escapes :meth:`service`: malformed bytes are counted by the codec, messages from another
 system id and non-finite or out-of-order samples are counted and dropped.
 
+Who the vehicle is: the first autopilot HEARTBEAT (``cfg.target_system`` / ``target_component``,
+0 = any) locks the link on its system and component id and, on UDP, on its source address. From
+then on nothing switches it: another autopilot's HEARTBEAT is counted (``second_autopilot``),
+reported once as a ``SECOND_AUTOPILOT`` event and listed in :attr:`MavlinkSession.other_autopilots`
+(the pre-flight check fails on it), and a message with the vehicle's ids from another address is
+refused and counted (``spoofed_source``; a HEARTBEAT also raises ``SPOOFED_HEARTBEAT`` once per
+address). With signing on (:meth:`MavlinkSession.enable_signing`) the codec refuses everything not
+signed with the key, so a spoofer on the vehicle's own address is refused too.
+
 The parts of a driver (its commands, its parameters, the link itself) :meth:`register` a handler for
 the message types they own (COMMAND_ACK, PARAM_VALUE, ...): one handler per type, called from the
 reader with the session lock held. Every whole message written or read is kept, bounded, for the
@@ -34,7 +43,8 @@ from drivers.handover import take_all
 from drivers.mavlink import decode
 from drivers.mavlink.codec import MavCodec, MAVLinkMessage, mav
 from drivers.rates import RateMeter
-from drivers.transport import ByteTransport
+from drivers.mavlink.signing import wall_timestamp
+from drivers.transport import ByteTransport, DatagramTransport
 from groundstation.config.link import LinkConfig
 from groundstation.core.types import AttitudeSample, StatusText
 from groundstation.ports import (
@@ -44,6 +54,7 @@ from groundstation.ports import (
     LinkLost,
     LinkSample,
     RawMessage,
+    SigningState,
 )
 
 log = logging.getLogger(__name__)
@@ -54,6 +65,14 @@ RAW_CAPACITY = 10000
 
 Handler = Callable[[MAVLinkMessage, float], None]
 """``handler(msg, t_recv_s)``, called by the reader with the session lock held"""
+
+Address = tuple[str, int]
+
+
+def is_autopilot_heartbeat(m: MAVLinkMessage) -> bool:
+    """A HEARTBEAT that claims to come from an autopilot (not a GCS, camera, gimbal, companion)."""
+    return (m.get_type() == "HEARTBEAT" and m.type != mav.MAV_TYPE_GCS
+            and m.autopilot != mav.MAV_AUTOPILOT_INVALID)
 
 
 class MavlinkSession:
@@ -74,9 +93,15 @@ class MavlinkSession:
         self.counters: dict[str, int] = {
             "foreign_system": 0, "other_component": 0, "nonfinite": 0, "out_of_order": 0,
             "handler_errors": 0, "statustext": 0, "dropped_samples": 0,
+            "second_autopilot": 0, "spoofed_source": 0,
         }
         self.target_system: int | None = cfg.target_system or None
-        self.target_component = 1
+        self.target_component = cfg.target_component or 1
+        self.vehicle_address: Address | None = None
+        """where the locked vehicle's datagrams come from (UDP only; None on TCP, serial, pipes)"""
+        self.other_autopilots: dict[tuple[int, int], str] = {}
+        """(sysid, compid) → description of every other autopilot heard since locking"""
+        self._spoof_sources: set[Address] = set()
         self.first_heartbeat: MAVLinkMessage | None = None
         self.last_rx_s: float | None = None
         self.last_hb_s: float | None = None
@@ -152,13 +177,15 @@ class MavlinkSession:
 
     # --- sending ------------------------------------------------------------------------------
 
-    def send(self, raw: bytes) -> float:
-        """Write one whole message; returns how long the write took (perf-counter seconds)."""
+    def send(self, raw: bytes, *, keep: bool = True) -> float:
+        """Write one whole message; returns how long the write took (perf-counter seconds).
+        ``keep=False`` leaves it out of the flight log (SETUP_SIGNING carries the key)."""
         with self._tx_lock:
             t0 = time.perf_counter()
             self.transport.write(raw)
             write_s = time.perf_counter() - t0
-            self._keep(True, self.clock.now(), raw)
+            if keep:
+                self._keep(True, self.clock.now(), raw)
         return write_s
 
     def encode_send(self, name: str, *args: Any) -> None:
@@ -181,34 +208,48 @@ class MavlinkSession:
     def service(self) -> None:
         """Read what arrived, handle it, then the periodic duties (heartbeat, TIMESYNC,
         liveness)."""
-        data = self.transport.read()
-        now = self.clock.now()
-        if data:
-            msgs = self.codec.decode(data)
+        batches: list[tuple[Address | None, list[MAVLinkMessage]]]
+        if isinstance(self.transport, DatagramTransport):
+            grams = self.transport.read_datagrams()
+            now = self.clock.now()
+            batches = [(addr, self.codec.decode(d)) for addr, d in grams]
+        else:
+            data = self.transport.read()
+            now = self.clock.now()
+            batches = [(None, self.codec.decode(data))] if data else []
+        if batches:
             with self.lock:
-                for m in msgs:
-                    self._dispatch(m, now)
+                for addr, msgs in batches:
+                    for m in msgs:
+                        self._dispatch(m, now, addr)
                 self.changed.notify_all()
         with self.lock:
             self._periodic(now)
 
-    def _dispatch(self, m: MAVLinkMessage, t: float) -> None:
+    def _dispatch(self, m: MAVLinkMessage, t: float, addr: Address | None = None) -> None:
         self._keep(False, t, bytes(m.get_msgbuf()))
         src, comp = m.get_srcSystem(), m.get_srcComponent()
         kind = m.get_type()
-        if self.target_system is None or self.first_heartbeat is None:
-            autopilot = (kind == "HEARTBEAT" and m.type != mav.MAV_TYPE_GCS
-                         and m.autopilot != mav.MAV_AUTOPILOT_INVALID)
-            if autopilot and (self.target_system is None or src == self.target_system):
+        if self.first_heartbeat is None:
+            if is_autopilot_heartbeat(m) and self._wanted(src, comp):
                 self.target_system, self.target_component = src, comp
                 self.first_heartbeat = m
+                self.vehicle_address = addr
+                log.info("locked on autopilot sysid %d compid %d%s", src, comp,
+                         "" if addr is None else f" at {addr[0]}:{addr[1]}")
             else:
                 return
+        if (src, comp) != (self.target_system, self.target_component) \
+                and is_autopilot_heartbeat(m):
+            self._second_autopilot(m, src, comp, addr, t)
         if src != self.target_system:
             self.counters["foreign_system"] += 1
             return
         if comp != self.target_component:
             self.counters["other_component"] += 1
+            return
+        if addr is not None and self.vehicle_address is not None and addr != self.vehicle_address:
+            self._spoofed(kind, addr, t)
             return
         self.messages_received += 1
         self.last_rx_s = t
@@ -236,6 +277,44 @@ class MavlinkSession:
         except (ValueError, TypeError, OverflowError, KeyError, IndexError) as exc:
             self.counters["handler_errors"] += 1
             log.debug("dropped %s: %r", kind, exc)
+
+    def _wanted(self, src: int, comp: int) -> bool:
+        return (self.cfg.target_system in (0, src)) and (self.cfg.target_component in (0, comp))
+
+    def _second_autopilot(self, m: MAVLinkMessage, src: int, comp: int, addr: Address | None,
+                          t: float) -> None:
+        self.counters["second_autopilot"] += 1
+        if (src, comp) in self.other_autopilots:
+            return
+        where = "" if addr is None else f" from {addr[0]}:{addr[1]}"
+        text = f"sysid {src} compid {comp} (autopilot {int(m.autopilot)}, type {int(m.type)}){where}"
+        self.other_autopilots[(src, comp)] = text
+        log.warning("a second autopilot is on the link: %s (locked on sysid %s compid %s)", text,
+                    self.target_system, self.target_component)
+        self.samples.append(LinkEvent(t, LinkEventKind.SECOND_AUTOPILOT, text))
+
+    def _spoofed(self, kind: str, addr: Address, t: float) -> None:
+        self.counters["spoofed_source"] += 1
+        if kind != "HEARTBEAT" or addr in self._spoof_sources:
+            return
+        self._spoof_sources.add(addr)
+        va = self.vehicle_address
+        text = (f"HEARTBEAT with the vehicle's ids from {addr[0]}:{addr[1]}, the vehicle is at "
+                f"{va[0]}:{va[1]}" if va is not None else f"from {addr[0]}:{addr[1]}")
+        log.warning("refused a spoofed %s", text)
+        self.samples.append(LinkEvent(t, LinkEventKind.SPOOFED_HEARTBEAT, text))
+
+    # --- signing ------------------------------------------------------------------------------
+
+    def enable_signing(self, key: bytes) -> None:
+        """Sign every message from now on and refuse any not signed with ``key``."""
+        self.codec.enable_signing(key, wall_timestamp())
+
+    @property
+    def signing_state(self) -> SigningState:
+        if not self.codec.signing:
+            return SigningState.OFF
+        return SigningState.ON if self.codec.signed_accepted > 0 else SigningState.WAITING
 
     def _timesync(self, m: MAVLinkMessage, t: float) -> None:
         if m.tc1 == 0:  # the vehicle asks us: answer with our time

@@ -40,7 +40,22 @@ class LinkConfig:
             "MAV_GCS_SYSID, 255 by default)")
     component_id: int = param(190, lo=1, hi=255,
                               doc="our component id (190 = MAV_COMP_ID_MISSIONPLANNER)")
-    target_system: int = param(0, lo=0, hi=255, doc="autopilot system id; 0 = the first one heard")
+    target_system: int = param(
+        0, lo=0, hi=255,
+        doc="autopilot system id; 0 = lock on the first autopilot HEARTBEAT heard (any other "
+            "autopilot heard afterwards is a pre-flight FAIL, never a switch)")
+    target_component: int = param(
+        0, lo=0, hi=255,
+        doc="autopilot component id; 0 = the component of the first autopilot HEARTBEAT heard")
+    signing_key_file: str = param(
+        "",
+        doc="MAVLink 2 signing: file holding the 32-byte secret key (make one with "
+            "`groundstation keygen PATH`); empty = no signing. With a key every message we send "
+            "is signed and unsigned or wrongly signed messages are refused")
+    signing_setup: bool = param(
+        False,
+        doc="send SETUP_SIGNING with the key to the vehicle after connecting (unsigned, so only "
+            "over a link you trust: USB or a wired bench), then require signed traffic")
     connect_timeout_s: float = param(10.0, lo=0.5, hi=300.0, unit="s",
                                      doc="wait for the autopilot's first HEARTBEAT")
 

@@ -14,6 +14,7 @@ from groundstation.ports import (
     AutopilotKind,
     LinkError,
     LinkHealth,
+    SigningState,
     VehicleIdentity,
     VehicleLink,
     VideoHealth,
@@ -127,4 +128,31 @@ def live_checks(report: PreflightReport, health: LinkHealth, video: VideoHealth,
         Check("video", video.connected and video.fps >= need * fps_req,
               f"{video.fps:.1f} fps, {video.dropped} dropped, last frame {video.last_frame_age_s:.2f} s ago"),
     ]
+    checks += link_identity_checks(health, cfg)
     return report.with_checks(checks)
+
+
+def link_identity_checks(health: LinkHealth, cfg: Config) -> list[Check]:
+    """One autopilot on the link, no spoofed heartbeat, and the signing state (a FAIL when a key
+    is configured but the vehicle's traffic is not signed with it)."""
+    others = health.other_autopilots
+    c = health.counters
+    checks = [
+        Check("single autopilot", not others,
+              "only the vehicle" if not others else
+              f"{len(others)} other autopilot(s) on the link: {'; '.join(others[:3])}"),
+        Check("spoofed heartbeat", health.spoofed == 0,
+              "none" if health.spoofed == 0 else
+              f"{health.spoofed} message(s) with the vehicle's ids from another address refused"),
+    ]
+    refused = f"{c.get('unsigned_refused', 0)} unsigned, {c.get('bad_signature', 0)} badly signed refused"
+    if health.signing is SigningState.ON:
+        checks.append(Check("signing", True, f"on: {c.get('signed_accepted', 0)} signed accepted, {refused}"))
+    elif health.signing is SigningState.WAITING:
+        checks.append(Check("signing", False, f"key set, nothing correctly signed from the vehicle yet ({refused})"))
+    else:
+        keyed = bool(cfg.link.signing_key_file)
+        checks.append(Check("signing", False,
+                            "off (set link.signing_key_file to authenticate the link)" if not keyed else
+                            "key configured but this driver does not sign", critical=keyed))
+    return checks
