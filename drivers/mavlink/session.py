@@ -42,8 +42,8 @@ from drivers.clocksync import ClockSync
 from drivers.handover import take_all
 from drivers.mavlink import decode
 from drivers.mavlink.codec import MavCodec, MAVLinkMessage, mav
-from drivers.rates import RateMeter
 from drivers.mavlink.signing import wall_timestamp
+from drivers.rates import RateMeter
 from drivers.transport import ByteTransport, DatagramTransport
 from groundstation.config.link import LinkConfig
 from groundstation.core.types import AttitudeSample, StatusText

@@ -26,6 +26,7 @@ COMMANDS: dict[str, str] = {
     "plot": "groundstation.cli.plot",
     "calibrate-camera": "groundstation.cli.calibrate",
     "sitl": "groundstation.cli.sitl",
+    "keygen": "groundstation.cli.keygen",
 }
 
 

@@ -145,11 +145,14 @@ def link_identity_checks(health: LinkHealth, cfg: Config) -> list[Check]:
               "none" if health.spoofed == 0 else
               f"{health.spoofed} message(s) with the vehicle's ids from another address refused"),
     ]
-    refused = f"{c.get('unsigned_refused', 0)} unsigned, {c.get('bad_signature', 0)} badly signed refused"
+    refused = (f"{c.get('unsigned_refused', 0)} unsigned, {c.get('bad_signature', 0)} badly signed "
+               "refused")
     if health.signing is SigningState.ON:
-        checks.append(Check("signing", True, f"on: {c.get('signed_accepted', 0)} signed accepted, {refused}"))
+        checks.append(Check("signing", True,
+                            f"on: {c.get('signed_accepted', 0)} signed accepted, {refused}"))
     elif health.signing is SigningState.WAITING:
-        checks.append(Check("signing", False, f"key set, nothing correctly signed from the vehicle yet ({refused})"))
+        checks.append(Check("signing", False,
+                            f"key set, nothing correctly signed from the vehicle yet ({refused})"))
     else:
         keyed = bool(cfg.link.signing_key_file)
         checks.append(Check("signing", False,

@@ -234,9 +234,29 @@ class EmulatorBase:
             self._attitude_target(m, t)
         elif kind == "REQUEST_DATA_STREAM":
             self._request_data_stream(m, t)
+        elif kind == "SETUP_SIGNING":
+            self._setup_signing(m)
         elif kind == "MISSION_REQUEST_LIST":
             self.ep.send(self.ep.mav.mission_count_encode(m.get_srcSystem(), m.get_srcComponent(),
                                                           0, getattr(m, "mission_type", 0)))
+
+    def provision_signing(self, key: bytes, timestamp: int) -> None:
+        """A vehicle that already holds ``key`` (as after a SETUP_SIGNING before this boot)."""
+        self.ep.enable_signing(key, timestamp)
+
+    def _setup_signing(self, m: Any) -> None:
+        """SETUP_SIGNING as ArduPilot and PX4 handle it: a key enables (or, arriving signed with
+        the current key, replaces) signing at once; an all-zero key with timestamp 0 disables it.
+        Once signing is on, an unsigned SETUP_SIGNING never gets here (the codec refuses it)."""
+        if m.target_system not in (0, self.ep.system_id):
+            return
+        key = bytes(int(b) & 0xFF for b in m.secret_key)
+        if not any(key) and int(m.initial_timestamp) == 0:
+            self.ep.disable_signing()
+            log.info("%s: signing disabled", self.NAME)
+            return
+        self.ep.enable_signing(key, int(m.initial_timestamp))
+        log.info("%s: signing enabled", self.NAME)  # never the key
 
     def _command(self, m: Any, t: float) -> None:
         cmd = int(m.command)

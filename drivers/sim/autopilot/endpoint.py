@@ -5,6 +5,10 @@ ground station asks (SET_MESSAGE_INTERVAL, REQUEST_DATA_STREAM) unless the perso
 defaults.
 Intervals are kept in microseconds; the ArduPilot personality rounds them to whole milliseconds
 before storing them, as ArduPilot does.
+
+Signing (:meth:`Endpoint.enable_signing`, from SETUP_SIGNING or a pre-provisioned key): as on a
+vehicle with a key, everything sent is signed and everything not signed with the key is refused
+and counted (``unsigned_refused``, ``bad_signature`` in :meth:`Endpoint.health`).
 """
 
 from __future__ import annotations
@@ -65,6 +69,16 @@ class Endpoint:
                 continue
             yield m
 
+    def enable_signing(self, key: bytes, timestamp: int) -> None:
+        self.codec.enable_signing(key, timestamp)
+
+    def disable_signing(self) -> None:
+        self.codec.disable_signing()
+
+    @property
+    def signing(self) -> bool:
+        return self.codec.signing
+
     def send(self, msg: MAVLinkMessage) -> None:
         self.transport.write(self.codec.pack(msg))
 
@@ -101,4 +115,7 @@ class Endpoint:
 
     def health(self) -> dict[str, int]:
         return dict(self.counters, bad_bytes=self.codec.bad_bytes, bad_frames=self.codec.bad_frames,
-                    unknown_messages=self.codec.unknown, sent=self.codec.sent)
+                    unknown_messages=self.codec.unknown, sent=self.codec.sent,
+                    unsigned_refused=self.codec.unsigned_refused,
+                    bad_signature=self.codec.bad_signature,
+                    signed_accepted=self.codec.signed_accepted)
