@@ -36,7 +36,7 @@ class _NullFile:
         pass
 
 
-class _SignedMAVLink(mavlink.MAVLink):  # type: ignore[misc]
+class _SignedMAVLink(mavlink.MAVLink):
     """pymavlink's parser with the signature checked before the stream timestamp is recorded."""
 
     def check_signature(self, msgbuf: bytearray, srcSystem: int, srcComponent: int) -> bool:
