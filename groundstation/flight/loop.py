@@ -31,7 +31,12 @@ from groundstation.core.types import AttitudeCommand, StatusText
 from groundstation.flight.clock import CooperativeClock
 from groundstation.flight.fsm import COMMANDING, Fsm
 from groundstation.flight.pipeline import Pipeline
-from groundstation.flight.preflight import PreflightReport, live_checks, run_parameter_checks
+from groundstation.flight.preflight import (
+    PreflightReport,
+    link_identity_checks,
+    live_checks,
+    run_parameter_checks,
+)
 from groundstation.flight.records import FlightLog, FlowResult, TickRecord
 from groundstation.flight.requests import Request, RequestKind, RequestResult
 from groundstation.flight.snapshot import AppSnapshot, build_snapshot
@@ -123,6 +128,8 @@ class FlightApp:
         self.link.request_rates(self.cfg.link.rates_hz())
         self.video.start()
         self.preflight = run_parameter_checks(self.link, ident, self.cfg)
+        # who is on the link and whether it is signed, in the printed report too
+        self.preflight = self.preflight.with_checks(link_identity_checks(self.link.health(), self.cfg))
         ht = self.preflight.hover_throttle
         self.link.set_hover_throttle(ht, self.pipeline.hover_thrust_n)
         self.pipeline.commander.set_hover_throttle(ht)
