@@ -162,3 +162,22 @@ def test_spoofed_heartbeat_from_another_address_is_refused_and_counted():
         link.close()
         vehicle.close()
         spoofer.close()
+
+
+def test_signing_check_states():
+    from groundstation.ports import LinkHealth, SigningState
+
+    plain, keyed = load_config(None, []), load_config(None, ["link.signing_key_file=/k"])
+
+    def check(h: LinkHealth, cfg) -> object:
+        return {c.name: c for c in link_identity_checks(h, cfg)}["signing"]
+
+    on = check(LinkHealth(0.0, True, 0.1, signing=SigningState.ON,
+                          counters={"signed_accepted": 9}), keyed)
+    assert on.ok and "9 signed accepted" in on.detail
+    waiting = check(LinkHealth(0.0, True, 0.1, signing=SigningState.WAITING), keyed)
+    assert waiting.ok is False and waiting.critical
+    off = check(LinkHealth(0.0, True, 0.1), plain)
+    assert off.ok is False and not off.critical  # WARN
+    px4 = check(LinkHealth(0.0, True, 0.1), keyed)  # a driver that does not sign, key configured
+    assert px4.ok is False and px4.critical
