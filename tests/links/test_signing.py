@@ -184,3 +184,46 @@ def test_unprovisioned_vehicle_with_a_key_configured_fails_to_connect_with_the_r
     assert not r.emu.ep.signing
     with pytest.raises(LinkLost, match="signature"):
         r.link.connect(2.0)
+
+
+def test_threaded_udp_link_signed_against_the_emulator(key_file):
+    """Real time over loopback UDP, one reader thread: signed both ways; an unsigned ARM from a
+    stranger's socket straight to the vehicle is refused by the vehicle."""
+    import time
+
+    from drivers.transport import UdpTransport
+    from groundstation.core.types import AttitudeSample
+    from tests.links.rig import make_rig
+
+    r = make_rig("ardupilot", (f"link.signing_key_file={key_file}",))
+    stranger = UdpTransport(remote=("127.0.0.1", r.transport.local_port))
+    try:
+        r.link.connect(10.0)
+        assert all(r.link.request_rates({"ATTITUDE": 20.0}).values())
+        assert r.wait(lambda: r.link.health().signing is SigningState.ON, 10.0)
+        attitudes = 0
+        end = time.monotonic() + 10.0
+        while attitudes < 10 and time.monotonic() < end:
+            attitudes += sum(isinstance(s, AttitudeSample) for s in r.link.poll())
+            time.sleep(0.05)
+        assert attitudes >= 10  # signed telemetry flows
+        with r.runner.lock:
+            before = r.emu.health()["unsigned_refused"]
+        stranger.write(MavCodec(255, 190).encode("command_long", 1, 1,
+                                                 mav.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 21196,
+                                                 0, 0, 0, 0, 0))
+        end = time.monotonic() + 5.0
+        while time.monotonic() < end:
+            with r.runner.lock:
+                if r.emu.health()["unsigned_refused"] > before:
+                    break
+            time.sleep(0.05)
+        with r.runner.lock:
+            assert r.emu.health()["unsigned_refused"] == before + 1 and not r.emu.armed
+        h = r.link.health()
+        assert h.counters["unsigned_refused"] == 0 and h.counters["bad_signature"] == 0
+    finally:
+        stranger.close()
+        r.link.close()
+        r.runner.stop()
+        r.transport.close()
