@@ -229,7 +229,8 @@ def gains_html(s: AppSnapshot) -> str:
 
 
 def alerts_html(s: AppSnapshot) -> str:
-    """Pre-arm reasons, failsafes, failing pre-flight checks and the vehicle's messages."""
+    """Pre-arm reasons, failsafes, failing pre-flight checks, flight log errors and the vehicle's
+    messages."""
     out = []
     failing = s.preflight.failing()
     if failing:
@@ -237,6 +238,11 @@ def alerts_html(s: AppSnapshot) -> str:
         out.append(f"<div><b style='color:{AMBER}'>pre-flight not passed</b><ul>{items}</ul></div>")
     elif s.preflight.checks:
         out.append(f"<div>{badge('pre-flight OK', GREEN)}</div>")
+    if s.flight_log is not None and not s.flight_log.ok:
+        out.append(
+            f"<div data-testid='flight-log'><b style='color:{RED}'>flight log</b> "
+            f"{escape(s.flight_log.text())}</div>"
+        )
     if s.prearm_reasons:
         items = "".join(f"<li>{escape(r)}</li>" for r in s.prearm_reasons[-5:])
         out.append(

@@ -122,7 +122,7 @@ def run(args: argparse.Namespace) -> int:
             plan = Plan(cfg.flight)
     raise_priority()
     clock = MonotonicClock()
-    log_dir = run_dir(args.log_dir, "flight")
+    log_dir = run_dir(args.log_dir, "flight", cfg)
     video_src: str | int = int(args.video) if args.video.isdigit() else args.video
     app = open_app(cfg, args.vehicle, video_src, clock, log_dir=log_dir)
     try:

@@ -60,11 +60,15 @@ def main(argv: Sequence[str] | None = None) -> int:
         parser.print_help()
         return ExitCode.USAGE
     from groundstation.config import ConfigError
+    from groundstation.logs.storage import LogDirError
 
     try:
         return int(modules[args.command].run(args))  # type: ignore[attr-defined]
     except ConfigError as exc:
         print(f"configuration error: {exc}", file=sys.stderr)
+        return ExitCode.USAGE
+    except LogDirError as exc:
+        print(f"--log-dir: {exc}", file=sys.stderr)
         return ExitCode.USAGE
     except KeyboardInterrupt:
         print("interrupted", file=sys.stderr)

@@ -232,6 +232,7 @@ class FlightRun:
             video_latency_s=lat,
             imu_rate_hz=self.cfg.link.imu_rate_hz,
             extra=extra,
+            flight_log=app.flight_log.health() if app.flight_log is not None else None,
         )
 
 

@@ -14,8 +14,9 @@ from pathlib import Path
 
 from groundstation.cli.exits import ExitCode
 from groundstation.cli.session import close_run, fly_sim
-from groundstation.config import load_scenario
+from groundstation.config import Config, load_scenario
 from groundstation.flight.types import ExitReason
+from groundstation.logs.storage import check_log_dir
 
 OK_EXITS = {ExitReason.COMPLETED.value}
 
@@ -50,9 +51,13 @@ def raise_priority(increment: int = -10) -> None:
         logging.getLogger(__name__).info("could not raise the process priority: %s", exc)
 
 
-def run_dir(base: Path | None, name: str) -> Path | None:
+def run_dir(base: Path | None, name: str, cfg: Config | None = None) -> Path | None:
+    """A new run folder's path under ``base`` (``--log-dir``), after checking that ``base`` can be
+    created and written and has ``flight.log_min_free_mb`` free (a :class:`LogDirError` otherwise:
+    exit code 2 with the reason, before anything starts)."""
     if base is None:
         return None
+    check_log_dir(base, int(cfg.flight.log_min_free_mb * 1e6) if cfg is not None else 0)
     stamp = time.strftime("%Y%m%d-%H%M%S")
     folder = base / f"{stamp}-{name}"
     k = 1
@@ -89,6 +94,11 @@ def summary_text(rep: dict) -> str:
         f"  hover throttle estimated {f(rep.get('hover_throttle_final'))}"
         + (f" (true {f(rep.get('hover_throttle_true'))})" if rep.get("hover_throttle_true") else ""),
     ]
+    fl = rep.get("flight_log")
+    if fl and not fl["ok"]:
+        lines.append(f"  FLIGHT LOG INCOMPLETE: {fl['write_errors']} write errors, {fl['records_dropped']} "
+                     f"records dropped, {fl['records_not_written']} not written; last error: "
+                     f"{fl['last_error']}")
     for fs in rep["failsafes"]:
         lines.append(f"  failsafe at {fs['t_s']:.2f} s: {fs['kind']} -> {fs['action']} ({fs['reason']})")
     return "\n".join(lines)
@@ -114,7 +124,7 @@ def run(args: argparse.Namespace) -> int:
     cfg = load_scenario(args.scenario, overrides)
     if not args.lockstep:
         raise_priority()  # inherited by the simulator's process
-    log_dir = run_dir(args.log_dir, cfg.name)
+    log_dir = run_dir(args.log_dir, cfg.name, cfg)
     headless = args.headless or args.lockstep
     dash = {}
     stop = threading.Event()

@@ -59,7 +59,7 @@ class SimVehicle:
         else:
             self._cfg_dir = tempfile.TemporaryDirectory(prefix="gs-sim-")
             cfg_file = Path(self._cfg_dir.name) / "scenario.toml"
-            cfg_file.write_text(tomli_w.dumps(to_dict(cfg)))
+            cfg_file.write_text(tomli_w.dumps(to_dict(cfg, secrets=False)))  # the child needs no secret
             self.child = ChildProcess(
                 "drivers.sim.serve",
                 ["--scenario", str(cfg_file)],

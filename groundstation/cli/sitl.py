@@ -231,7 +231,7 @@ def run(args: argparse.Namespace) -> int:
     overrides = sitl_overrides(list(args.overrides))
     cfg = load_scenario(args.scenario, overrides)
     ap_params = parse_ap_params(args.ap_param)
-    log_dir = run_dir(args.log_dir, cfg.name)
+    log_dir = run_dir(args.log_dir, cfg.name, cfg)
     opts = SitlStackOptions(binary, args.scenario, tuple(overrides), parm=args.parm,
                             ap_params=ap_params, instance=args.instance,
                             rangefinder=args.rangefinder, log_dir=log_dir)

@@ -49,6 +49,13 @@ class FlightConfig:
     command_rate_min_hz: float = param(
         10.0, lo=2.0, hi=100.0, unit="Hz", doc="targets are sent at least this often, frames or not"
     )
+    log_min_free_mb: float = param(
+        500.0, lo=0.0, hi=1e7, unit="MB",
+        doc="the flight log's file system needs this much free space to start and to arm",
+    )
+    log_fsync_interval_s: float = param(
+        1.0, lo=0.1, hi=2.0, unit="s", doc="the flight log is fsync'd at least this often while writing"
+    )
 
 
 @dataclass(frozen=True)

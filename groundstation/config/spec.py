@@ -34,9 +34,12 @@ def param(
     doc: str = "",
     lo_open: bool = False,
     hi_open: bool = False,
+    secret: bool = False,
 ) -> Any:
-    """A config field with its allowed range (``lo``/``hi``, closed unless ``*_open``) or choices."""
+    """A config field with its allowed range (``lo``/``hi``, closed unless ``*_open``) or choices.
+    ``secret``: never written out (logs, reports); see :func:`is_secret`."""
     meta = {
+        "secret": secret,
         "lo": lo,
         "hi": hi,
         "choices": tuple(choices) if choices else None,
@@ -178,19 +181,50 @@ def validate(obj: Any, *, source: str = "<config>", prefix: str = "") -> None:
             _check_range(v, f.metadata, f"{source}: {where}")
 
 
-def to_dict(obj: Any) -> Any:
-    """Plain TOML-compatible structure of a config (enums by value, tuples as lists)."""
+_SECRET_NAMES = ("token", "password", "secret", "signing_key", "key_hex", "passphrase")
+
+
+def is_secret(f: dataclasses.Field[Any]) -> bool:
+    """A field declared ``secret=True``, or named like one (``token``, ``*_token``, ``password``,
+    ``signing_key``, ...), but not a path to one (``*_file``, ``*_path``: the path is not secret)."""
+    if f.metadata.get("secret"):
+        return True
+    name = f.name.lower()
+    if name.endswith(("_file", "_path")):
+        return False
+    return any(name == s or name.endswith("_" + s) or name.startswith(s + "_") for s in _SECRET_NAMES)
+
+
+def to_dict(obj: Any, *, secrets: bool = True) -> Any:
+    """Plain TOML-compatible structure of a config (enums by value, tuples as lists).
+    ``secrets=False`` leaves the secret fields out (what logs and reports write; loading it back gives
+    their defaults, so a secret has to be given again)."""
     if dataclasses.is_dataclass(obj) and not isinstance(obj, type):
         return {
-            f.name: to_dict(getattr(obj, f.name))
+            f.name: to_dict(getattr(obj, f.name), secrets=secrets)
             for f in dataclasses.fields(obj)
-            if getattr(obj, f.name) is not None
+            if getattr(obj, f.name) is not None and (secrets or not is_secret(f))
         }
     if isinstance(obj, enum.Enum):
         return obj.value
     if isinstance(obj, tuple | list):
-        return [to_dict(v) for v in obj]
+        return [to_dict(v, secrets=secrets) for v in obj]
     return obj
+
+
+def secret_keys(obj: Any, prefix: str = "") -> list[str]:
+    """Dotted names of the secret fields of a config that hold a value (what ``to_dict(obj,
+    secrets=False)`` leaves out)."""
+    out: list[str] = []
+    if not (dataclasses.is_dataclass(obj) and not isinstance(obj, type)):
+        return out
+    for f in dataclasses.fields(obj):
+        v = getattr(obj, f.name)
+        if dataclasses.is_dataclass(v) and not isinstance(v, type):
+            out += secret_keys(v, f"{prefix}{f.name}.")
+        elif is_secret(f) and v not in (None, "", b""):
+            out.append(f"{prefix}{f.name}")
+    return out
 
 
 def parse_override(text: str) -> tuple[list[str], Any]:

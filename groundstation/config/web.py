@@ -16,7 +16,9 @@ class WebConfig:
         hi=65535,
         doc="0 = any free port; a busy port becomes the next free one (see the URL)",
     )
-    token: str = param("", doc="operator token required for controls (mandatory beyond loopback)")
+    token: str = param(
+        "", secret=True, doc="operator token required for controls (mandatory beyond loopback); never logged"
+    )
     poll_rate_hz: float = param(
         20.0,
         lo=1.0,

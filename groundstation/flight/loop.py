@@ -31,7 +31,12 @@ from groundstation.core.types import AttitudeCommand, StatusText
 from groundstation.flight.clock import CooperativeClock
 from groundstation.flight.fsm import COMMANDING, Fsm
 from groundstation.flight.pipeline import Pipeline
-from groundstation.flight.preflight import PreflightReport, live_checks, run_parameter_checks
+from groundstation.flight.preflight import (
+    PreflightReport,
+    flight_log_check,
+    live_checks,
+    run_parameter_checks,
+)
 from groundstation.flight.records import FlightLog, FlowResult, TickRecord
 from groundstation.flight.requests import Request, RequestKind, RequestResult
 from groundstation.flight.snapshot import AppSnapshot, build_snapshot
@@ -154,7 +159,7 @@ class FlightApp:
         if self.flight_log is not None:
             self.flight_log.messages(self.link.take_messages())
             self._log_new_events()
-            self.flight_log.close()
+            self.flight_log.close()  # bounded wait; it logs what was not written
 
     # --- operator requests ------------------------------------------------------------------------
 
@@ -308,6 +313,9 @@ class FlightApp:
         tel = p.telemetry
         self.preflight = live_checks(self.preflight, health, video_health, tel.last_velocity_recv_s,
                                      self.cfg, t)
+        if self.flight_log is not None:
+            self.preflight = self.preflight.with_checks(
+                [flight_log_check(self.flight_log.health(), self.cfg)])
         return Observations(
             t_s=t, status=self.link.status, heartbeat_age_s=health.heartbeat_age_s,
             telemetry_age_s=t - tel.last_attitude_recv_s, frame_age_s=t - self.last_frame_recv_s,
@@ -383,7 +391,8 @@ class FlightApp:
         if rec.t_s - self._last_health_t >= 1.0:
             self._last_health_t = rec.t_s
             fl.event("health", rec.t_s, link=self.link.health(), video=self.video.health(),
-                     loop_ms_last=self.stats.loop_ms[-1] if self.stats.loop_ms else None)
+                     loop_ms_last=self.stats.loop_ms[-1] if self.stats.loop_ms else None,
+                     flight_log=fl.health())
         self._log_new_events()
 
     def _log_new_events(self) -> None:

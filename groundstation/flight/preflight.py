@@ -10,6 +10,7 @@ import logging
 from dataclasses import dataclass, replace
 
 from groundstation.config import Config
+from groundstation.flight.records import LogHealth
 from groundstation.ports import (
     AutopilotKind,
     LinkError,
@@ -128,3 +129,17 @@ def live_checks(report: PreflightReport, health: LinkHealth, video: VideoHealth,
               f"{video.fps:.1f} fps, {video.dropped} dropped, last frame {video.last_frame_age_s:.2f} s ago"),
     ]
     return report.with_checks(checks)
+
+
+def flight_log_check(health: LogHealth, cfg: Config) -> Check:
+    """The flight log can be written: no write error or dropped record so far, and at least
+    ``flight.log_min_free_mb`` free on its file system (the recorder measures it about once a second)."""
+    need_b = cfg.flight.log_min_free_mb * 1e6
+    free = health.free_bytes
+    space = "free space unknown" if free is None else f"{free / 1e6:.0f} MB free"
+    if not health.ok:
+        return Check("flight log", False, f"{health.text()} ({space})")
+    if free is not None and free < need_b:
+        return Check("flight log", False,
+                     f"{space}, below flight.log_min_free_mb = {cfg.flight.log_min_free_mb:g} MB")
+    return Check("flight log", True, f"writable, {space}")

@@ -93,6 +93,48 @@ class TickRecord:
     """simulator truth, with frames only"""
 
 
+@dataclass(frozen=True, slots=True)
+class LogHealth:
+    """How the flight log is doing, read by the loop (snapshot, pre-flight, report).
+
+    A *record* is one call of the :class:`FlightLog` port (a batch of messages or samples, a frame,
+    a tick, an event)."""
+
+    records_written: int = 0
+    records_dropped: int = 0
+    """refused because the writer's queue was full (or the log was closed)"""
+    write_errors: int = 0
+    """records whose write failed (the writer goes on with the next one)"""
+    records_not_written: int = 0
+    """still queued when :meth:`FlightLog.close` gave up waiting"""
+    last_error: str | None = None
+    """the newest write error, with the file it concerns"""
+    free_bytes: int | None = None
+    """free space of the log's file system at the writer's last look (None: unknown)"""
+    queued: int = 0
+    closed: bool = False
+
+    @property
+    def ok(self) -> bool:
+        return self.records_dropped == 0 and self.write_errors == 0 and self.records_not_written == 0
+
+    @property
+    def records_lost(self) -> int:
+        return self.records_dropped + self.write_errors + self.records_not_written
+
+    def text(self) -> str:
+        if self.ok:
+            return f"{self.records_written} records written"
+        parts = [f"{self.records_lost} records lost"]
+        for n, what in ((self.write_errors, "write errors"), (self.records_dropped, "dropped (queue full)"),
+                        (self.records_not_written, "not written at close")):
+            if n:
+                parts.append(f"{n} {what}")
+        if self.last_error:
+            parts.append(f"last error: {self.last_error}")
+        return "; ".join(parts)
+
+
 class FlightLog(Protocol):
     """Where the loop writes what it consumed and decided (never blocks the loop)."""
 
@@ -108,4 +150,11 @@ class FlightLog(Protocol):
         """A discrete event (start, request, action, action_result, transition, failsafe, health)."""
         ...
 
-    def close(self) -> None: ...
+    def health(self) -> LogHealth:
+        """Counters of what was written, dropped or failed so far (cheap; the loop reads it often)."""
+        ...
+
+    def close(self, timeout_s: float = 5.0) -> LogHealth:
+        """Write what is queued, waiting at most ``timeout_s``; returns the final health (what was
+        not written)."""
+        ...

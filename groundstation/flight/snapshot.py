@@ -11,6 +11,7 @@ from groundstation.core.frames import quat_to_rot, tilt_of
 from groundstation.core.types import AttitudeCommand, BatterySample, FlightMode
 from groundstation.flight.fsm import FlightState
 from groundstation.flight.preflight import PreflightReport
+from groundstation.flight.records import LogHealth
 from groundstation.flight.types import CommandMode, FailsafeEvent, Observations
 from groundstation.flight.validation import region_for
 from groundstation.ports import LinkHealth, TerrainFacet, TruthSample, VideoHealth
@@ -80,6 +81,8 @@ class AppSnapshot:
     terrain: tuple[TerrainFacet, ...]
     """the true terrain (simulation only; empty on a real vehicle)"""
     observations: Observations
+    flight_log: LogHealth | None = None
+    """the recorder's health (None: no flight log)"""
 
 
 def build_snapshot(app: FlightApp, t: float, obs: Observations, mode: CommandMode,
@@ -121,4 +124,5 @@ def build_snapshot(app: FlightApp, t: float, obs: Observations, mode: CommandMod
         frame=None if cur.frame is None else cur.frame.image,
         flow_uv0=None if fl is None else fl.uv0_px, flow_uv1=None if fl is None else fl.uv1_px,
         flow_inliers=None if fl is None else fl.inlier_px, frames_processed=app.stats.frames_processed,
-        truth=truth, terrain=app.truth.terrain() if app.truth is not None else (), observations=obs)
+        truth=truth, terrain=app.truth.terrain() if app.truth is not None else (), observations=obs,
+        flight_log=app.flight_log.health() if app.flight_log is not None else None)

@@ -7,66 +7,122 @@
 - ``signals.jsonl``: the pipeline's inputs and outputs in order (samples, loop ticks, flow,
   estimates, commands, health, transitions, failsafes, requests, simulator truth), one JSON object a
   line: enough for :mod:`groundstation.logs.replay` to re-run the pipeline exactly.
-- ``config.toml``: the resolved configuration.
+- ``config.toml``: the resolved configuration, secrets left out (``web.token``; see
+  :func:`groundstation.config.spec.secret_keys`).
 
-Everything is flushed at least once a second, so a ``kill -9`` leaves a readable log up to then.
+What it guarantees (issue 12 §6):
+
+- The loop never waits: records go into a bounded queue; a full queue drops the record and counts it
+  (:attr:`LogHealth.records_dropped`), and at most ``max_queued_frames`` images wait at once.
+- A failed write (disk full, file system gone read-only, ...) costs that record only: it is counted
+  (:attr:`LogHealth.write_errors`), logged once per kind of error with the file it concerns, and the
+  writer goes on with the next record; :meth:`FlightRecorder.health` shows it at once.
+- Everything is flushed at least every ``flush_interval_s`` (0.5 s), so a ``kill -9`` leaves a
+  readable log up to then, and fsync'd at least every ``fsync_interval_s`` of writing (≤ 2 s) and at
+  close, so a power loss does too.
+- :meth:`FlightRecorder.close` waits at most ``timeout_s`` and says what was not written.
 """
 
 from __future__ import annotations
 
+import errno
 import json
 import logging
+import os
 import queue
 import struct
 import threading
 import time
 from pathlib import Path
-from typing import Any
+from typing import IO, Any
 
 import cv2
 import tomli_w
 
-from groundstation.config import Config, to_dict
-from groundstation.flight.records import TickRecord
+from groundstation.config import Config
+from groundstation.config.spec import secret_keys, to_dict
+from groundstation.flight.records import LogHealth, TickRecord
 from groundstation.logs.serialize import sample_to_record, tick_records, to_jsonable
+from groundstation.logs.storage import LogDirError, free_bytes
 from groundstation.ports import LinkSample, RawMessage, VideoFrame
 
 log = logging.getLogger(__name__)
 
-_STOP = object()
+_FILE_OF_KIND = {"tlog": "flight.tlog", "sig": "signals.jsonl", "samples": "signals.jsonl",
+                 "tick": "signals.jsonl", "frame": "video.mkv"}
+
+
+def config_text(cfg: Config) -> str:
+    """The configuration as the log keeps it: TOML with the secrets left out (a comment names them)."""
+    omitted = secret_keys(cfg)
+    head = ("# secrets not written: " + ", ".join(omitted) + "\n") if omitted else ""
+    return head + tomli_w.dumps(to_dict(cfg, secrets=False))
 
 
 class FlightRecorder:
     """Non-blocking writer of one run's log folder, a :class:`~groundstation.flight.records.FlightLog`
-    (call :meth:`close` at the end)."""
+    (call :meth:`close` at the end). Raises :class:`LogDirError` when the folder cannot be written."""
 
-    def __init__(self, folder: Path, cfg: Config, epoch_offset_s: float,
-                 flush_interval_s: float = 0.5) -> None:
-        """``epoch_offset_s``: Unix time minus ground monotonic time (for tlog timestamps)."""
+    def __init__(self, folder: Path, cfg: Config, epoch_offset_s: float, *,
+                 flush_interval_s: float = 0.5, fsync_interval_s: float | None = None,
+                 max_queued: int = 20000, max_queued_frames: int = 250) -> None:
+        """``epoch_offset_s``: Unix time minus ground monotonic time (for tlog timestamps).
+        ``fsync_interval_s``: default ``cfg.flight.log_fsync_interval_s``."""
         self.folder = Path(folder)
-        self.folder.mkdir(parents=True, exist_ok=True)
-        (self.folder / "config.toml").write_text(tomli_w.dumps(to_dict(cfg)))
         self._epoch_offset = epoch_offset_s
         self._flush_interval = flush_interval_s
-        self._q: queue.Queue[Any] = queue.Queue(maxsize=20000)
-        self._tlog = open(self.folder / "flight.tlog", "wb")
-        self._signals = open(self.folder / "signals.jsonl", "w", encoding="utf-8")
-        self._frames_csv = open(self.folder / "frames.csv", "w", encoding="utf-8")
-        self._frames_csv.write("index,seq,t_recv_s,t_capture_s\n")
+        self._fsync_interval = (cfg.flight.log_fsync_interval_s if fsync_interval_s is None
+                                else fsync_interval_s)
+        self._q: queue.Queue[tuple[Any, ...]] = queue.Queue(maxsize=max_queued)
+        self._frame_slots = threading.BoundedSemaphore(max_queued_frames)
+        self._lock = threading.Lock()
+        self._written = 0
+        self._dropped = 0
+        self._errors = 0
+        self._not_written = 0
+        self._last_error: str | None = None
+        self._error_kinds: set[tuple[str, str]] = set()
+        self._free: int | None = None
+        self._closing = threading.Event()
+        self._abandon = threading.Event()
+        self._closed = False
         self._video: cv2.VideoWriter | None = None
         self._video_index = 0
-        self.dropped = 0
         self.frames_written = 0
+        try:
+            self.folder.mkdir(parents=True, exist_ok=True)
+            (self.folder / "config.toml").write_text(config_text(cfg), encoding="utf-8")
+            self._tlog: IO[bytes] = open(self.folder / "flight.tlog", "wb")
+            self._signals: IO[str] = open(self.folder / "signals.jsonl", "w", encoding="utf-8")
+            self._frames_csv: IO[str] = open(self.folder / "frames.csv", "w", encoding="utf-8")
+            self._frames_csv.write("index,seq,t_recv_s,t_capture_s\n")
+            _fsync_dir(self.folder)
+        except OSError as exc:
+            raise LogDirError(f"flight log {self.folder}: {exc.strerror or exc}") from None
+        self._free = free_bytes(self.folder)
         self._thread = threading.Thread(target=self._run, name="recorder", daemon=True)
         self._thread.start()
 
     # --- producer side: the flight loop (never blocks; the writer thread serialises) ---------------
 
-    def _put(self, item: Any) -> None:
+    def _put(self, item: tuple[Any, ...]) -> bool:
+        if self._closing.is_set():
+            self._count_drop()
+            return False
         try:
             self._q.put_nowait(item)
+            return True
         except queue.Full:
-            self.dropped += 1
+            self._count_drop()
+            return False
+
+    def _count_drop(self) -> None:
+        with self._lock:
+            self._dropped += 1
+            first = self._dropped == 1
+        if first:
+            log.error("flight log: %s; records are being dropped (counted in the health)",
+                      "closed" if self._closing.is_set() else "the writer is behind and its queue is full")
 
     def messages(self, msgs: list[RawMessage]) -> None:
         if msgs:
@@ -77,7 +133,11 @@ class FlightRecorder:
             self._put(("samples", samples))
 
     def frame(self, frame: VideoFrame, t_capture_s: float) -> None:
-        self._put(("frame", frame.seq, frame.t_recv_s, t_capture_s, frame.image))
+        if not self._frame_slots.acquire(blocking=False):  # bound the images held in memory
+            self._count_drop()
+            return
+        if not self._put(("frame", frame.seq, frame.t_recv_s, t_capture_s, frame.image)):
+            self._frame_slots.release()
 
     def tick(self, rec: TickRecord) -> None:
         self._put(("tick", rec))
@@ -85,51 +145,129 @@ class FlightRecorder:
     def event(self, kind: str, t_s: float, /, **fields: Any) -> None:
         self._put(("sig", {"type": kind, "t": t_s, **fields}))
 
-    def close(self) -> None:
-        self._q.put(_STOP)
-        self._thread.join(timeout=10.0)
-        for f in (self._tlog, self._signals, self._frames_csv):
-            f.close()
-        if self._video is not None:
-            self._video.release()
-            self._video = None
+    def health(self) -> LogHealth:
+        with self._lock:
+            return LogHealth(records_written=self._written, records_dropped=self._dropped,
+                             write_errors=self._errors, records_not_written=self._not_written,
+                             last_error=self._last_error, free_bytes=self._free,
+                             queued=self._q.qsize(), closed=self._closed)
+
+    def close(self, timeout_s: float = 5.0) -> LogHealth:
+        """Let the writer finish what is queued, waiting at most ``timeout_s``; then it says (log and
+        the returned health) what was not written. Never blocks longer: a writer stuck in a system call
+        is left behind (a daemon thread that closes its files if it ever returns)."""
+        if self._closed:
+            return self.health()
+        self._closing.set()
+        self._thread.join(timeout=max(timeout_s, 0.0))
+        if self._thread.is_alive():
+            self._abandon.set()
+            with self._lock:
+                self._not_written += self._q.qsize() + 1  # + the record it is stuck on
+        with self._lock:
+            self._closed = True
+        h = self.health()
+        if self._thread.is_alive():
+            log.error("flight log %s: the writer did not finish within %.1f s; %d records not written",
+                      self.folder, timeout_s, h.records_not_written)
+        if not h.ok:
+            log.error("flight log %s: %s", self.folder, h.text())
+        return h
 
     # --- writer thread --------------------------------------------------------------------------
 
     def _run(self) -> None:
-        last_flush = time.monotonic()
-        while True:
+        last_flush = last_sync = time.monotonic()
+        last_free = last_flush
+        dirty = False
+        while not self._abandon.is_set():
             try:
-                item = self._q.get(timeout=self._flush_interval)
+                item: tuple[Any, ...] | None = self._q.get(timeout=self._flush_interval)
             except queue.Empty:
                 item = None
-            if item is _STOP:
-                self._flush()
-                return
+                if self._closing.is_set():
+                    break
             if item is not None:
-                try:
-                    self._write(item)
-                except Exception:  # a bad record must not stop the log
-                    log.exception("recorder: could not write a record")
+                self._write_counted(item)
+                dirty = True
             now = time.monotonic()
             if now - last_flush >= self._flush_interval:
-                self._flush()
+                self._guard("flush", self._flush)
                 last_flush = now
+            if dirty and now - last_sync >= self._fsync_interval:
+                self._guard("fsync", self._sync)
+                last_sync, dirty = time.monotonic(), False
+            if now - last_free >= 1.0:
+                free = free_bytes(self.folder)
+                with self._lock:
+                    self._free = free
+                last_free = now
+        self._finish()
+
+    def _write_counted(self, item: tuple[Any, ...]) -> None:
+        try:
+            self._write(item)
+        except Exception as exc:  # a failed write costs this record, never the writer
+            self._error(_FILE_OF_KIND.get(item[0], "?"), exc)
+        else:
+            with self._lock:
+                self._written += 1
+        finally:
+            if item[0] == "frame":
+                self._frame_slots.release()
+
+    def _guard(self, what: str, fn: Any) -> None:
+        try:
+            fn()
+        except Exception as exc:
+            self._error(what, exc)
+
+    def _error(self, where: str, exc: BaseException) -> None:
+        code = errno.errorcode.get(exc.errno, "") if isinstance(exc, OSError) and exc.errno else ""
+        text = f"{where}: {exc}"
+        kind = (where, code or type(exc).__name__)
+        with self._lock:
+            self._errors += 1
+            self._last_error = text
+            first = kind not in self._error_kinds
+            self._error_kinds.add(kind)
+        if first:  # once per kind; the count is in the health
+            log.error("flight log %s: write failed (%s); the flight goes on, the record is lost",
+                      self.folder, text)
+
+    def _finish(self) -> None:
+        if self._abandon.is_set():  # close() gave up on us: do not touch what it counted
+            self._close_files()
+            return
+        self._guard("flush", self._flush)
+        self._guard("fsync", self._sync)
+        self._close_files()
+        self._guard("fsync", lambda: _fsync_dir(self.folder))
+
+    def _close_files(self) -> None:
+        for f in (self._tlog, self._signals, self._frames_csv):
+            try:
+                f.close()
+            except Exception as exc:
+                self._error("close", exc)
+        if self._video is not None:
+            self._video.release()
+            self._video = None
 
     def _write(self, item: tuple[Any, ...]) -> None:
         kind = item[0]
         if kind == "tlog":
-            for m in item[1]:
-                usec = int(round((m.t_s + self._epoch_offset) * 1e6))
-                self._tlog.write(struct.pack(">Q", max(usec, 0)) + m.raw)
+            self._tlog.write(b"".join(
+                struct.pack(">Q", max(int(round((m.t_s + self._epoch_offset) * 1e6)), 0)) + m.raw
+                for m in item[1]))
         elif kind == "sig":
             self._write_signal(item[1])
         elif kind == "samples":
-            for smp in item[1]:
-                self._write_signal({"type": "sample", "t": smp.t_recv_s, "sample": sample_to_record(smp)})
+            self._signals.write("".join(
+                _json_line({"type": "sample", "t": smp.t_recv_s, "sample": sample_to_record(smp)})
+                for smp in item[1]))
         elif kind == "tick":
-            for r in tick_records(item[1]):
-                self._write_signal(r)
+            self._signals.write("".join(_json_line(r) for r in tick_records(item[1])))
         elif kind == "frame":
             _, seq, t_recv, t_cap, image = item
             if self._video is None:
@@ -138,29 +276,58 @@ class FlightRecorder:
                                               cv2.VideoWriter.fourcc(*"FFV1"), 25.0, (w, h),
                                               isColor=image.ndim == 3)
                 if not self._video.isOpened():
-                    raise RuntimeError("cannot open the FFV1 video writer")
+                    self._video = None
+                    raise OSError("cannot open the FFV1 video writer")
             self._video.write(image)
             self._frames_csv.write(f"{self._video_index},{seq},{t_recv!r},{t_cap!r}\n")
             self._video_index += 1
             self.frames_written += 1
 
     def _write_signal(self, rec: dict[str, Any]) -> None:
-        self._signals.write(json.dumps(to_jsonable(rec), separators=(",", ":")) + "\n")
+        self._signals.write(_json_line(rec))
 
     def _flush(self) -> None:
         for f in (self._tlog, self._signals, self._frames_csv):
             f.flush()
 
+    def _sync(self) -> None:
+        """Flush, then fsync every file of the log (the video through its own descriptor: OpenCV
+        owns the writer's)."""
+        self._flush()
+        for f in (self._tlog, self._signals, self._frames_csv):
+            os.fsync(f.fileno())
+        video = self.folder / "video.mkv"
+        if self._video is not None and video.exists():
+            fd = os.open(video, os.O_RDONLY)
+            try:
+                os.fsync(fd)
+            finally:
+                os.close(fd)
+
+
+def _json_line(rec: dict[str, Any]) -> str:
+    return json.dumps(to_jsonable(rec), separators=(",", ":")) + "\n"
+
+
+def _fsync_dir(folder: Path) -> None:
+    """Make the folder's entries (the files just created) durable too."""
+    fd = os.open(folder, os.O_RDONLY)
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)
+
 
 def read_signals(folder: Path) -> list[dict[str, Any]]:
-    """All complete records of a log's signals.jsonl (a torn last line is skipped)."""
+    """All complete records of a log's signals.jsonl (a torn line is skipped: the last one after a
+    ``kill -9``, or one cut by a failed write, after which the log goes on)."""
     out = []
-    with open(Path(folder) / "signals.jsonl", encoding="utf-8") as f:
+    with open(Path(folder) / "signals.jsonl", encoding="utf-8", errors="replace") as f:
         for line in f:
             try:
                 out.append(json.loads(line))
             except json.JSONDecodeError:
-                break
+                continue
     return out
 
 

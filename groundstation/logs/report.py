@@ -13,6 +13,7 @@ import numpy as np
 
 from groundstation.config import Config
 from groundstation.config.sections import SlopeMode
+from groundstation.flight.records import LogHealth
 from groundstation.flight.types import ExitReason
 from groundstation.flight.validation import expected_equilibrium
 
@@ -53,6 +54,13 @@ def settle_and_rms(
     return float(t[k] - t[0]), float(np.sqrt(np.mean((d[k:] - d_ref[k:]) ** 2)))
 
 
+def flight_log_summary(h: LogHealth) -> dict[str, Any]:
+    """The recorder's health as the report gives it (``ok`` false: records were lost)."""
+    return {"ok": h.ok, "records_written": h.records_written, "records_dropped": h.records_dropped,
+            "write_errors": h.write_errors, "records_not_written": h.records_not_written,
+            "last_error": h.last_error, "free_mb": None if h.free_bytes is None else h.free_bytes / 1e6}
+
+
 def build_report(
     cfg: Config,
     *,
@@ -72,6 +80,7 @@ def build_report(
     video_latency_s: float,
     imu_rate_hz: float,
     extra: dict[str, Any] | None = None,
+    flight_log: LogHealth | None = None,
 ) -> dict[str, Any]:
     """``following``: (t_start, t_end) intervals of FOLLOWING; ``window_axis_at(t, normal)`` gives
     the window axis (NED) the law used at time t (vertical for R̂t = I3)."""
@@ -104,6 +113,7 @@ def build_report(
         "imu_rate_hz": imu_rate_hz,
         "slope_mode": ctrl.slope_mode.value,
         "following_s": float(sum(b - a for a, b in following)),
+        "flight_log": None if flight_log is None else flight_log_summary(flight_log),
     }
     if truth:
         out["collided"] = bool(any(p.collided for p in truth))
