@@ -17,9 +17,10 @@ What it guarantees (issue 12 §6):
 - A failed write (disk full, file system gone read-only, ...) costs that record only: it is counted
   (:attr:`LogHealth.write_errors`), logged once per kind of error with the file it concerns, and the
   writer goes on with the next record; :meth:`FlightRecorder.health` shows it at once.
-- Everything is flushed at least every ``flush_interval_s`` (0.5 s), so a ``kill -9`` leaves a
-  readable log up to then, and fsync'd at least every ``fsync_interval_s`` of writing (≤ 2 s) and at
-  close, so a power loss does too.
+- Each record is one unbuffered write(2) (the video aside: OpenCV's writer buffers 32 kB), so a
+  ``kill -9`` loses nothing counted as written; everything is fsync'd at least every
+  ``fsync_interval_s`` of writing (≤ 2 s, ``flight.log_fsync_interval_s``) and at close, so a power
+  loss loses at most that.
 - :meth:`FlightRecorder.close` waits at most ``timeout_s`` and says what was not written.
 """
 
@@ -48,6 +49,9 @@ from groundstation.ports import LinkSample, RawMessage, VideoFrame
 
 log = logging.getLogger(__name__)
 
+_VIDEO_CHECK_FRAMES = 25
+"""frames after which the video file must have grown (OpenCV's FFmpeg writer buffers 32 kB)"""
+
 _FILE_OF_KIND = {"tlog": "flight.tlog", "sig": "signals.jsonl", "samples": "signals.jsonl",
                  "tick": "signals.jsonl", "frame": "video.mkv"}
 
@@ -64,13 +68,13 @@ class FlightRecorder:
     (call :meth:`close` at the end). Raises :class:`LogDirError` when the folder cannot be written."""
 
     def __init__(self, folder: Path, cfg: Config, epoch_offset_s: float, *,
-                 flush_interval_s: float = 0.5, fsync_interval_s: float | None = None,
+                 poll_interval_s: float = 0.5, fsync_interval_s: float | None = None,
                  max_queued: int = 20000, max_queued_frames: int = 250) -> None:
         """``epoch_offset_s``: Unix time minus ground monotonic time (for tlog timestamps).
         ``fsync_interval_s``: default ``cfg.flight.log_fsync_interval_s``."""
         self.folder = Path(folder)
         self._epoch_offset = epoch_offset_s
-        self._flush_interval = flush_interval_s
+        self._poll_interval = poll_interval_s
         self._fsync_interval = (cfg.flight.log_fsync_interval_s if fsync_interval_s is None
                                 else fsync_interval_s)
         self._q: queue.Queue[tuple[Any, ...]] = queue.Queue(maxsize=max_queued)
@@ -89,13 +93,17 @@ class FlightRecorder:
         self._video: cv2.VideoWriter | None = None
         self._video_index = 0
         self.frames_written = 0
+        self._frames_at_check = 0
+        self._video_size_at_check = 0
         try:
             self.folder.mkdir(parents=True, exist_ok=True)
             (self.folder / "config.toml").write_text(config_text(cfg), encoding="utf-8")
-            self._tlog: IO[bytes] = open(self.folder / "flight.tlog", "wb")
-            self._signals: IO[str] = open(self.folder / "signals.jsonl", "w", encoding="utf-8")
-            self._frames_csv: IO[str] = open(self.folder / "frames.csv", "w", encoding="utf-8")
-            self._frames_csv.write("index,seq,t_recv_s,t_capture_s\n")
+            # unbuffered: each record is one write(2), so a failed write is that record's, and what
+            # was counted written is in the kernel (a kill -9 loses none of it)
+            self._tlog: IO[bytes] = open(self.folder / "flight.tlog", "wb", buffering=0)
+            self._signals: IO[bytes] = open(self.folder / "signals.jsonl", "wb", buffering=0)
+            self._frames_csv: IO[bytes] = open(self.folder / "frames.csv", "wb", buffering=0)
+            _write_all(self._frames_csv, b"index,seq,t_recv_s,t_capture_s\n")
             _fsync_dir(self.folder)
         except OSError as exc:
             raise LogDirError(f"flight log {self.folder}: {exc.strerror or exc}") from None
@@ -177,12 +185,11 @@ class FlightRecorder:
     # --- writer thread --------------------------------------------------------------------------
 
     def _run(self) -> None:
-        last_flush = last_sync = time.monotonic()
-        last_free = last_flush
+        last_sync = last_free = time.monotonic()
         dirty = False
         while not self._abandon.is_set():
             try:
-                item: tuple[Any, ...] | None = self._q.get(timeout=self._flush_interval)
+                item: tuple[Any, ...] | None = self._q.get(timeout=self._poll_interval)
             except queue.Empty:
                 item = None
                 if self._closing.is_set():
@@ -191,9 +198,6 @@ class FlightRecorder:
                 self._write_counted(item)
                 dirty = True
             now = time.monotonic()
-            if now - last_flush >= self._flush_interval:
-                self._guard("flush", self._flush)
-                last_flush = now
             if dirty and now - last_sync >= self._fsync_interval:
                 self._guard("fsync", self._sync)
                 last_sync, dirty = time.monotonic(), False
@@ -222,12 +226,12 @@ class FlightRecorder:
         except Exception as exc:
             self._error(what, exc)
 
-    def _error(self, where: str, exc: BaseException) -> None:
+    def _error(self, where: str, exc: BaseException, n: int = 1) -> None:
         code = errno.errorcode.get(exc.errno, "") if isinstance(exc, OSError) and exc.errno else ""
         text = f"{where}: {exc}"
         kind = (where, code or type(exc).__name__)
         with self._lock:
-            self._errors += 1
+            self._errors += n
             self._last_error = text
             first = kind not in self._error_kinds
             self._error_kinds.add(kind)
@@ -239,7 +243,6 @@ class FlightRecorder:
         if self._abandon.is_set():  # close() gave up on us: do not touch what it counted
             self._close_files()
             return
-        self._guard("flush", self._flush)
         self._guard("fsync", self._sync)
         self._close_files()
         self._guard("fsync", lambda: _fsync_dir(self.folder))
@@ -257,17 +260,17 @@ class FlightRecorder:
     def _write(self, item: tuple[Any, ...]) -> None:
         kind = item[0]
         if kind == "tlog":
-            self._tlog.write(b"".join(
+            _write_all(self._tlog, b"".join(
                 struct.pack(">Q", max(int(round((m.t_s + self._epoch_offset) * 1e6)), 0)) + m.raw
                 for m in item[1]))
         elif kind == "sig":
             self._write_signal(item[1])
         elif kind == "samples":
-            self._signals.write("".join(
+            _write_all(self._signals, b"".join(
                 _json_line({"type": "sample", "t": smp.t_recv_s, "sample": sample_to_record(smp)})
                 for smp in item[1]))
         elif kind == "tick":
-            self._signals.write("".join(_json_line(r) for r in tick_records(item[1])))
+            _write_all(self._signals, b"".join(_json_line(r) for r in tick_records(item[1])))
         elif kind == "frame":
             _, seq, t_recv, t_cap, image = item
             if self._video is None:
@@ -278,35 +281,49 @@ class FlightRecorder:
                 if not self._video.isOpened():
                     self._video = None
                     raise OSError("cannot open the FFV1 video writer")
-            self._video.write(image)
-            self._frames_csv.write(f"{self._video_index},{seq},{t_recv!r},{t_cap!r}\n")
+            self._video.write(image)  # OpenCV reports no error: see _check_video
+            _write_all(self._frames_csv, f"{self._video_index},{seq},{t_recv!r},{t_cap!r}\n".encode())
             self._video_index += 1
             self.frames_written += 1
 
     def _write_signal(self, rec: dict[str, Any]) -> None:
-        self._signals.write(_json_line(rec))
-
-    def _flush(self) -> None:
-        for f in (self._tlog, self._signals, self._frames_csv):
-            f.flush()
+        _write_all(self._signals, _json_line(rec))
 
     def _sync(self) -> None:
-        """Flush, then fsync every file of the log (the video through its own descriptor: OpenCV
-        owns the writer's)."""
-        self._flush()
+        """fsync every file of the log (the video through a descriptor of its own: OpenCV owns the
+        writer's, and reports no write error: a video that stops growing while frames go in is one)."""
         for f in (self._tlog, self._signals, self._frames_csv):
             os.fsync(f.fileno())
         video = self.folder / "video.mkv"
-        if self._video is not None and video.exists():
-            fd = os.open(video, os.O_RDONLY)
-            try:
-                os.fsync(fd)
-            finally:
-                os.close(fd)
+        if self._video is None or not video.exists():
+            return
+        fd = os.open(video, os.O_RDONLY)
+        try:
+            os.fsync(fd)
+            size = os.fstat(fd).st_size
+        finally:
+            os.close(fd)
+        frames = self.frames_written - self._frames_at_check
+        if frames >= _VIDEO_CHECK_FRAMES:  # FFV1 frames are tens of kB: the file must have grown
+            if size <= self._video_size_at_check:
+                self._error("video.mkv", OSError(errno.EIO, f"{frames} frames went to the video writer "
+                                                 "but the file did not grow (disk full?)"), n=frames)
+            self._frames_at_check, self._video_size_at_check = self.frames_written, size
 
 
-def _json_line(rec: dict[str, Any]) -> str:
-    return json.dumps(to_jsonable(rec), separators=(",", ":")) + "\n"
+def _json_line(rec: dict[str, Any]) -> bytes:
+    return (json.dumps(to_jsonable(rec), separators=(",", ":")) + "\n").encode()
+
+
+def _write_all(f: IO[bytes], data: bytes) -> None:
+    """write(2) until all of ``data`` is written (a short write is followed by the error that caused
+    it, e.g. ENOSPC or EFBIG)."""
+    view = memoryview(data)
+    while view:
+        n = f.write(view)
+        if not n:
+            raise OSError(errno.EIO, "write returned 0")
+        view = view[n:]
 
 
 def _fsync_dir(folder: Path) -> None:
