@@ -186,13 +186,13 @@ _SECRET_NAMES = ("token", "password", "secret", "signing_key", "key_hex", "passp
 
 def is_secret(f: dataclasses.Field[Any]) -> bool:
     """A field declared ``secret=True``, or named like one (``token``, ``*_token``, ``password``,
-    ``signing_key``, ...), but not a path to one (``*_file``, ``*_path``: the path is not secret)."""
+    ``signing_key*``, ...), but not a path to one (``*_file``, ``*_path``: the path is not secret)."""
     if f.metadata.get("secret"):
         return True
     name = f.name.lower()
     if name.endswith(("_file", "_path")):
         return False
-    return any(name == s or name.endswith("_" + s) or name.startswith(s + "_") for s in _SECRET_NAMES)
+    return name.startswith("signing_key") or any(name == s or name.endswith("_" + s) for s in _SECRET_NAMES)
 
 
 def to_dict(obj: Any, *, secrets: bool = True) -> Any:
