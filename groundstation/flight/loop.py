@@ -128,6 +128,9 @@ class FlightApp:
         self.link.request_rates(self.cfg.link.rates_hz())
         self.video.start()
         self.preflight = run_parameter_checks(self.link, ident, self.cfg)
+        if self.flight_log is not None:  # in the first report already (the loop keeps it live)
+            self.preflight = self.preflight.with_checks(
+                [flight_log_check(self.flight_log.health(), self.cfg)])
         ht = self.preflight.hover_throttle
         self.link.set_hover_throttle(ht, self.pipeline.hover_thrust_n)
         self.pipeline.commander.set_hover_throttle(ht)
