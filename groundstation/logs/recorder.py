@@ -167,11 +167,15 @@ class FlightRecorder:
         if self._closed:
             return self.health()
         self._closing.set()
+        try:  # wake the writer now (a full queue keeps it busy anyway)
+            self._q.put_nowait(("wake",))
+        except queue.Full:
+            pass
         self._thread.join(timeout=max(timeout_s, 0.0))
         if self._thread.is_alive():
             self._abandon.set()
-            with self._lock:
-                self._not_written += self._q.qsize() + 1  # + the record it is stuck on
+            with self._lock:  # what is queued (less the wake-up) + the record it is stuck on
+                self._not_written += sum(1 for it in list(self._q.queue) if it[0] != "wake") + 1
         with self._lock:
             self._closed = True
         h = self.health()
@@ -194,9 +198,11 @@ class FlightRecorder:
                 item = None
                 if self._closing.is_set():
                     break
-            if item is not None:
+            if item is not None and item[0] != "wake":
                 self._write_counted(item)
                 dirty = True
+            if self._closing.is_set() and self._q.empty():
+                break
             now = time.monotonic()
             if dirty and now - last_sync >= self._fsync_interval:
                 self._guard("fsync", self._sync)
