@@ -33,8 +33,9 @@ from groundstation.cli.exits import ExitCode
 from groundstation.cli.session import FlightRun, open_app, plan_duration_s
 from groundstation.cli.sim import add_common, finish_report, parse_web, run_dir
 from groundstation.cli.simvehicle import SimTruth, truth_point
-from groundstation.config import ConfigError, load_scenario
+from groundstation.config import Config, ConfigError, load_scenario
 from groundstation.config.root import scenario_path
+from groundstation.config.spec import is_secret_key
 from groundstation.flight.fsm import FlightState
 from groundstation.flight.plan import Plan, PlanStep
 from groundstation.flight.types import ExitReason
@@ -232,7 +233,8 @@ def run(args: argparse.Namespace) -> int:
     cfg = load_scenario(args.scenario, overrides)
     ap_params = parse_ap_params(args.ap_param)
     log_dir = run_dir(args.log_dir, cfg.name, cfg)
-    opts = SitlStackOptions(binary, args.scenario, tuple(overrides), parm=args.parm,
+    public = tuple(o for o in overrides if not is_secret_key(Config, o.partition("=")[0]))
+    opts = SitlStackOptions(binary, args.scenario, public, parm=args.parm,  # no secret in its argv
                             ap_params=ap_params, instance=args.instance,
                             rangefinder=args.rangefinder, log_dir=log_dir)
     dash: dict[str, Any] = {}

@@ -287,3 +287,19 @@ def merge(base: Mapping[str, Any], top: Mapping[str, Any]) -> dict[str, Any]:
         else:
             out[k] = _deep_copy(v) if isinstance(v, Mapping) else v
     return out
+
+
+def is_secret_key(cls: type, dotted: str) -> bool:
+    """Whether the dotted key (``web.token``) of the config dataclass ``cls`` names a secret field
+    (e.g. to keep a ``--set`` of it out of a child process's argv)."""
+    parts = dotted.strip().split(".")
+    for i, name in enumerate(parts):
+        fields = {f.name: f for f in dataclasses.fields(cls)} if dataclasses.is_dataclass(cls) else {}
+        f = fields.get(name)
+        if f is None:
+            return False
+        if i == len(parts) - 1:
+            return is_secret(f)
+        tp, _ = _strip_optional(typing.get_type_hints(cls)[name])
+        cls = tp
+    return False

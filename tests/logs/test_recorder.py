@@ -254,3 +254,12 @@ def test_the_report_says_what_the_log_lost():
 def test_a_torn_line_is_skipped_and_the_log_goes_on(tmp_path: Path):
     (tmp_path / "signals.jsonl").write_text('{"type":"a"}\n{"type":"b","t":1.\n{"type":"c"}\n')
     assert [r["type"] for r in read_signals(tmp_path)] == ["a", "c"]
+
+
+def test_a_secret_override_is_known_as_one():
+    from groundstation.config import Config
+    from groundstation.config.spec import is_secret_key
+
+    assert is_secret_key(Config, "web.token")
+    assert not is_secret_key(Config, "web.host") and not is_secret_key(Config, "control.kp")
+    assert not is_secret_key(Config, "nope.token") and not is_secret_key(Config, "web.token.x")
