@@ -33,6 +33,7 @@ from groundstation.flight.fsm import COMMANDING, Fsm
 from groundstation.flight.pipeline import Pipeline
 from groundstation.flight.preflight import (
     PreflightReport,
+    flight_log_check,
     link_identity_checks,
     live_checks,
     run_parameter_checks,
@@ -130,6 +131,9 @@ class FlightApp:
         self.preflight = run_parameter_checks(self.link, ident, self.cfg)
         # who is on the link and whether it is signed, in the printed report too
         self.preflight = self.preflight.with_checks(link_identity_checks(self.link.health(), self.cfg))
+        if self.flight_log is not None:  # in the first report already (the loop keeps it live)
+            self.preflight = self.preflight.with_checks(
+                [flight_log_check(self.flight_log.health(), self.cfg)])
         ht = self.preflight.hover_throttle
         self.link.set_hover_throttle(ht, self.pipeline.hover_thrust_n)
         self.pipeline.commander.set_hover_throttle(ht)
@@ -161,7 +165,7 @@ class FlightApp:
         if self.flight_log is not None:
             self.flight_log.messages(self.link.take_messages())
             self._log_new_events()
-            self.flight_log.close()
+            self.flight_log.close()  # bounded wait; it logs what was not written
 
     # --- operator requests ------------------------------------------------------------------------
 
@@ -318,6 +322,9 @@ class FlightApp:
         tel = p.telemetry
         self.preflight = live_checks(self.preflight, health, video_health, tel.last_velocity_recv_s,
                                      self.cfg, t)
+        if self.flight_log is not None:
+            self.preflight = self.preflight.with_checks(
+                [flight_log_check(self.flight_log.health(), self.cfg)])
         return Observations(
             t_s=t, status=self.link.status, heartbeat_age_s=health.heartbeat_age_s,
             telemetry_age_s=t - tel.last_attitude_recv_s, frame_age_s=t - self.last_frame_recv_s,
@@ -393,7 +400,8 @@ class FlightApp:
         if rec.t_s - self._last_health_t >= 1.0:
             self._last_health_t = rec.t_s
             fl.event("health", rec.t_s, link=self.link.health(), video=self.video.health(),
-                     loop_ms_last=self.stats.loop_ms[-1] if self.stats.loop_ms else None)
+                     loop_ms_last=self.stats.loop_ms[-1] if self.stats.loop_ms else None,
+                     flight_log=fl.health())
         self._log_new_events()
 
     def _log_new_events(self) -> None:

@@ -10,6 +10,7 @@ import logging
 from dataclasses import dataclass, replace
 
 from groundstation.config import Config
+from groundstation.flight.records import LogHealth
 from groundstation.ports import (
     AutopilotKind,
     LinkError,
@@ -159,3 +160,17 @@ def link_identity_checks(health: LinkHealth, cfg: Config) -> list[Check]:
                             "off (set link.signing_key_file to authenticate the link)" if not keyed else
                             "key configured but this driver does not sign", critical=keyed))
     return checks
+
+
+def flight_log_check(health: LogHealth, cfg: Config) -> Check:
+    """The flight log can be written: no write error or dropped record so far, and at least
+    ``flight.log_min_free_mb`` free on its file system (the recorder measures it about once a second)."""
+    need_b = cfg.flight.log_min_free_mb * 1e6
+    free = health.free_bytes
+    space = "free space unknown" if free is None else f"{free / 1e6:.0f} MB free"
+    if not health.ok:
+        return Check("flight log", False, f"{health.text()} ({space})")
+    if free is not None and free < need_b:
+        return Check("flight log", False,
+                     f"{space}, below flight.log_min_free_mb = {cfg.flight.log_min_free_mb:g} MB")
+    return Check("flight log", True, f"writable, {space}")
