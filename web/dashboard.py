@@ -11,20 +11,25 @@ from __future__ import annotations
 
 import logging
 import math
+import os
+import secrets
 import socket
 import threading
 import time
 from dataclasses import dataclass, field
 from html import escape
 from typing import Any
+from urllib.parse import quote
 
 import viser
 
 from groundstation.config.web import WebConfig
 from groundstation.flight.snapshot import AppSnapshot
 from web import camera, panels
-from web.access import AccessControl, Handover, check_bind
+from web._viser_infra import client_handshake, start_guarded_server
+from web.access import AccessControl, Handover, Token, check_bind, resolve_token
 from web.controls import Containers, TabControls
+from web.origin import GateStats, OriginPolicy, make_gate, own_names
 from web.plots import LivePlots
 from web.scene import Scene
 
@@ -64,23 +69,41 @@ class _Text:
 class Dashboard:
     """A running dashboard; :meth:`stop` frees the port."""
 
-    def __init__(self, app: Any, web_cfg: WebConfig, host: str, port: int, token: str) -> None:
-        check_bind(host, token)
+    def __init__(self, app: Any, web_cfg: WebConfig, host: str, port: int, token: Token) -> None:
+        check_bind(host, "" if token.generated else token.value)
         host = host.strip().strip("[]")
         self.app = app
         self.cfg = web_cfg
         self.host = host
+        self.token = token
         self._stopped = False
         self.access = AccessControl(
-            token, attempts=web_cfg.unlock_attempts, lockout_s=web_cfg.unlock_lockout_s
+            token.value,
+            attempts=web_cfg.unlock_attempts,
+            lockout_s=web_cfg.unlock_lockout_s,
+            lockout_max_s=web_cfg.unlock_lockout_max_s,
+            rate_hz=web_cfg.request_rate_hz,
+            burst=web_cfg.request_burst,
         )
         self.stats = DashboardStats()
         self.tabs: dict[int, TabControls] = {}
         self._tabs_lock = threading.Lock()
         self._stop = threading.Event()
         self._failsafe_mark: float | None = None
-        self.server = viser.ViserServer(host=host, port=port, label="groundstation", verbose=False)
+        self.origin = OriginPolicy(own_names(host), extra_origins=web_cfg.allowed_origins)
+        self.gate_stats = GateStats()
+        self._session = secrets.token_urlsafe(32)
+        # a name of its own per run: cookies are per host, not per port, and two dashboards on
+        # one machine must not overwrite each other's
+        self._cookie = f"gs_session_{secrets.token_hex(4)}"
+        gate = make_gate(
+            self.origin, self.access.check_token, self._cookie, self._session, self.gate_stats
+        )
+        self.server = start_guarded_server(
+            gate, host=host, port=port, label="groundstation", verbose=False
+        )
         self.port = int(self.server.get_port())
+        self.origin.port = self.port
         if port and self.port != port:
             log.warning("dashboard port %d busy: serving on %d", port, self.port)
         try:
@@ -92,7 +115,7 @@ class Dashboard:
         self.server.on_client_disconnect(self._on_disconnect)
         self._thread = threading.Thread(target=self._run, name="dashboard", daemon=True)
         self._thread.start()
-        log.info("dashboard at %s", self.url)
+        log.info("dashboard at %s (operator token: %s)", self.url, token.source)
 
     # --- public --------------------------------------------------------------------------------
 
@@ -104,6 +127,12 @@ class Dashboard:
         if ":" in h:
             h = f"[{h}]"
         return f"http://{h}:{self.port}/"
+
+    @property
+    def login_url(self) -> str:
+        """The URL with the token (as Jupyter prints it): opening it unlocks that browser's tabs.
+        For the terminal only; never log it."""
+        return f"{self.url}?token={quote(self.token.value, safe='')}"
 
     def stop(self) -> None:
         """Stop the update thread and the server; the port is free when this returns."""
@@ -187,7 +216,9 @@ class Dashboard:
     # --- tabs ----------------------------------------------------------------------------------
 
     def _on_connect(self, client: viser.ClientHandle) -> None:
-        h = self.access.connect(client.client_id)
+        hs = client_handshake(self.server, client.client_id)
+        signed_in = _has_cookie(hs.headers.get("cookie", ""), self._cookie, self._session)
+        h = self.access.connect(client.client_id, hs.remote_ip, authenticated=signed_in)
         try:
             tab = TabControls(client, self.app, self.access, self.where, self._announce)
         except Exception:
@@ -334,6 +365,15 @@ class Dashboard:
         self.stats.text_updates += n
 
 
+def _has_cookie(header: str, name: str, value: str) -> bool:
+    """Does a Cookie header carry ``name=value``? (constant-time comparison of the value)"""
+    for part in header.split(";"):
+        k, _, v = part.strip().partition("=")
+        if k == name and secrets.compare_digest(v.encode(), value.encode()):
+            return True
+    return False
+
+
 def start_dashboard(
     app: Any,
     web_cfg: WebConfig,
@@ -343,13 +383,15 @@ def start_dashboard(
 ) -> Dashboard:
     """Serve the dashboard for ``app`` (anything with ``snapshot()``, ``request()`` and ``cfg``).
 
-    ``host``, ``port`` and ``token`` override ``web_cfg``. Raises ValueError (ConfigError) for a
-    bind beyond loopback without a token.
+    ``host`` and ``port`` override ``web_cfg``. The operator token is ``token`` if given, else
+    from the environment variable GS_WEB_TOKEN, ``web.token_file`` or ``web.token``, else made at
+    random for this run (``Dashboard.login_url`` carries it). Raises ValueError (ConfigError) for a
+    bind beyond loopback without a configured token, or an unreadable token file.
     """
     return Dashboard(
         app,
         web_cfg,
         web_cfg.host if host is None else host,
         web_cfg.port if port is None else port,
-        web_cfg.token if token is None else token,
+        resolve_token(token, web_cfg.token, web_cfg.token_file, os.environ),
     )

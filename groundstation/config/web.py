@@ -16,7 +16,18 @@ class WebConfig:
         hi=65535,
         doc="0 = any free port; a busy port becomes the next free one (see the URL)",
     )
-    token: str = param("", doc="operator token required for controls (mandatory beyond loopback)")
+    token: str = param(
+        "",
+        doc="operator token for the controls (mandatory beyond loopback); prefer the environment "
+        "variable GS_WEB_TOKEN or token_file. Empty everywhere: a random one per run, printed "
+        "with the URL",
+    )
+    token_file: str = param("", doc="file whose first line is the operator token")
+    allowed_origins: tuple[str, ...] = param(
+        (),
+        doc="extra browser origins (scheme://host:port) allowed besides the dashboard's own, e.g. "
+        "a reverse proxy's",
+    )
     poll_rate_hz: float = param(
         20.0,
         lo=1.0,
@@ -52,6 +63,15 @@ class WebConfig:
         12.0, lo=1.0, hi=500.0, unit="m", doc="the 3D terrain is drawn this wide across the course"
     )
     unlock_attempts: int = param(
-        5, lo=1, hi=100, doc="wrong tokens from one tab before it waits unlock_lockout_s"
+        5, lo=1, hi=100, doc="wrong tokens from one client address before it waits unlock_lockout_s"
     )
-    unlock_lockout_s: float = param(10.0, lo=0.0, hi=3600.0, unit="s")
+    unlock_lockout_s: float = param(
+        10.0, lo=0.0, hi=3600.0, unit="s", doc="first lock-out; each further one doubles"
+    )
+    unlock_lockout_max_s: float = param(
+        600.0, lo=0.0, hi=86400.0, unit="s", doc="longest lock-out of the back-off"
+    )
+    request_rate_hz: float = param(
+        5.0, lo=0.1, hi=100.0, unit="Hz", doc="control requests per client address (Abort exempt)"
+    )
+    request_burst: int = param(10, lo=1, hi=1000, doc="control requests allowed in one burst")
