@@ -88,8 +88,7 @@ def client_handshake(server: viser.ViserServer, client_id: int) -> Handshake:
     live = getattr(getattr(server, "_websock_server", None), "_live_connections", None)
     if not isinstance(live, dict):
         raise RuntimeError(
-            f"viser {viser.__version__}: WebsockServer._live_connections is gone "
-            "(see web/_viser_infra.py)"
+            f"viser {viser.__version__}: WebsockServer._live_connections is gone (see web/_viser_infra.py)"
         )
     conn = live.get(client_id)
     if not isinstance(conn, ServerConnection) or conn.request is None:
@@ -108,4 +107,3 @@ def peer_ip(connection: ServerConnection) -> str:
 def local_ip(connection: ServerConnection) -> str:
     addr = connection.local_address
     return str(addr[0]) if isinstance(addr, tuple) and addr else ""
-

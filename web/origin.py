@@ -112,8 +112,10 @@ class OriginPolicy:
         hp = split_host_port(raw_host or "", 80)
         if hp is None:
             return f"bad, missing or repeated Host header {hosts!r}"
+        no_port = split_host_port(raw_host or "", 0) == (hp[0], 0)
         host_ok = self._is_ours(*hp, arrived_on) or any(
-            (h, p) == hp for _, h, p in self._extra
+            h == hp[0] and (p == hp[1] or (no_port and p == {"http": 80, "https": 443}[sch]))
+            for sch, h, p in self._extra
         )
         if not host_ok:
             return f"Host {raw_host!r} is not this dashboard"
@@ -157,9 +159,7 @@ Login = Callable[[str, str], tuple[bool, str]]
 """(remote address, token) → (ok, message): the access rules' check of a token from the URL."""
 
 
-def make_gate(
-    policy: OriginPolicy, login: Login, cookie_name: str, session: str, stats: GateStats
-) -> Gate:
+def make_gate(policy: OriginPolicy, login: Login, cookie_name: str, session: str, stats: GateStats) -> Gate:
     """The hook in front of viser: Origin/Host refusal, then the token-in-URL login."""
 
     def refuse(status: http.HTTPStatus, why: str, ip: str) -> Response:
