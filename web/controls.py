@@ -177,7 +177,10 @@ class TabControls:
         a = self.access
         ctl = a.controller
         if not a.unlocked(self.cid):
-            text = badge("WATCH ONLY", GREY, "access") + " enter the operator token to unlock"
+            text = badge("WATCH ONLY", GREY, "access") + (
+                " enter the operator token, or open the URL with the token the ground station"
+                " printed, to unlock"
+            )
         elif ctl == self.cid:
             text = badge("IN CONTROL", GREEN, "access") + " this tab sends the controls"
         else:

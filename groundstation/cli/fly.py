@@ -10,7 +10,14 @@ import threading
 from pathlib import Path
 
 from groundstation.cli.exits import ExitCode
-from groundstation.cli.sim import add_common, finish_report, parse_web, raise_priority, run_dir
+from groundstation.cli.sim import (
+    add_common,
+    dashboard_banner,
+    finish_report,
+    parse_web,
+    raise_priority,
+    run_dir,
+)
 from groundstation.config import load_config
 from groundstation.flight.fsm import AIRBORNE, FlightState
 from groundstation.flight.plan import Plan
@@ -146,11 +153,11 @@ def run(args: argparse.Namespace) -> int:
 
             host, port = parse_web(args.web, cfg.web.host, cfg.web.port)
             try:
-                dash = start_dashboard(app, cfg.web, host, port, args.web_token)
+                dash = start_dashboard(app, cfg.web, host, port)
             except ValueError as exc:
                 print(f"dashboard: {exc}", file=sys.stderr)
                 return ExitCode.USAGE
-            print(f"dashboard: {dash.url}", flush=True)
+            print(dashboard_banner(dash), flush=True)
         run_ = FlightRun(app, cfg, "flight", plan=plan)
         if plan is None:
             threading.Thread(target=_terminal, args=(app, stop), daemon=True).start()

@@ -11,6 +11,7 @@ import sys
 import threading
 import time
 from pathlib import Path
+from typing import Any
 
 from groundstation.cli.exits import ExitCode
 from groundstation.cli.session import close_run, fly_sim
@@ -27,7 +28,26 @@ def add_common(p: argparse.ArgumentParser) -> None:
     p.add_argument("--report", type=Path, help="write the run report (JSON) here")
     p.add_argument("--web", default=None, metavar="HOST:PORT",
                    help="dashboard address (default from config: 127.0.0.1:8080)")
-    p.add_argument("--web-token", default=None, help="operator token for the dashboard's controls")
+    p.add_argument("--web-token", nargs="?", action=_RemovedWebToken, help=argparse.SUPPRESS)
+
+
+class _RemovedWebToken(argparse.Action):
+    """``--web-token`` is gone: a secret on the command line shows in ``ps`` and shell history."""
+
+    def __call__(self, parser: argparse.ArgumentParser, *_: object) -> None:
+        parser.error(
+            "--web-token was removed (a token on the command line shows in ps and the shell "
+            "history): set the environment variable GS_WEB_TOKEN, or name a file with "
+            "--set web.token_file=PATH; with neither, a token is made for the run and printed"
+        )
+
+
+def dashboard_banner(d: Any) -> str:
+    """The dashboard's line on the terminal. A token made for this run is shown in the URL (as
+    Jupyter does): opening that URL unlocks the browser. A configured one is not repeated."""
+    if d.token.generated:
+        return f"dashboard: {d.login_url}   (operator token made for this run)"
+    return f"dashboard: {d.url}   (operator token from {d.token.source})"
 
 
 def register(p: argparse.ArgumentParser) -> None:
@@ -129,9 +149,9 @@ def run(args: argparse.Namespace) -> int:
             from web import start_dashboard
 
             host, port = parse_web(args.web, cfg.web.host, cfg.web.port)
-            d = start_dashboard(app, cfg.web, host, port, args.web_token)
+            d = start_dashboard(app, cfg.web, host, port)
             dash["d"] = d
-            print(f"dashboard: {d.url}", flush=True)
+            print(dashboard_banner(d), flush=True)
 
     old = signal.getsignal(signal.SIGINT)
     if not args.lockstep:

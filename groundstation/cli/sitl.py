@@ -31,7 +31,7 @@ from drivers.sitl.process import DEFAULT_PARM, SitlError
 from drivers.sitl.stack import SitlStack, SitlStackOptions
 from groundstation.cli.exits import ExitCode
 from groundstation.cli.session import FlightRun, open_app, plan_duration_s
-from groundstation.cli.sim import add_common, finish_report, parse_web, run_dir
+from groundstation.cli.sim import add_common, dashboard_banner, finish_report, parse_web, run_dir
 from groundstation.cli.simvehicle import SimTruth, truth_point
 from groundstation.config import ConfigError, load_scenario
 from groundstation.config.root import scenario_path
@@ -244,9 +244,9 @@ def run(args: argparse.Namespace) -> int:
             from web import start_dashboard
 
             host, port = parse_web(args.web, cfg.web.host, cfg.web.port)
-            d = start_dashboard(app, cfg.web, host, port, args.web_token)
+            d = start_dashboard(app, cfg.web, host, port)
             dash["d"] = d
-            print(f"dashboard: {d.url}", flush=True)
+            print(dashboard_banner(d), flush=True)
 
     old = signal.getsignal(signal.SIGINT)
     signal.signal(signal.SIGINT, lambda *_: stop.set())

@@ -66,6 +66,16 @@ def test_bad_configuration_is_exit_code_2():
     assert p.returncode == 2 and "unknown scenario" in p.stderr
 
 
+def test_web_token_on_the_command_line_is_refused():
+    """A secret in argv shows in ps and the shell history: the flag is gone, the message says
+    where the token goes instead."""
+    for cmd in ("sim", "fly"):
+        p = subprocess.run([sys.executable, "-m", "groundstation.cli", cmd, "--scenario", "flat",
+                            "--web-token", "s3cret"], cwd=ROOT, capture_output=True, text=True,
+                           timeout=120)
+        assert p.returncode == 2 and "GS_WEB_TOKEN" in p.stderr and "web.token_file" in p.stderr
+
+
 def _wait_following(log_dir: Path, timeout_s: float = 120.0) -> Path:
     """The run folder once its flight has reached FOLLOWING."""
     from groundstation.logs.recorder import read_signals
