@@ -2,20 +2,24 @@
 
 The simulator serves MAVLink over UDP and video as MJPEG over HTTP; the flight application connects
 to them as to a vehicle; the dashboard serves it with an operator token. The tests run in file order
-on one flight: watch-only tab, hand-over, the gains check, then arm → take off → engage → abort.
+on one flight: watch-only tab, hand-over, the gains check, then arm → take off → engage → abort;
+then the token in the URL, and a page of another origin refused at the WebSocket upgrade.
 A screenshot per test goes to artifacts/web/.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import http.server
+import threading
 import time
 
 import pytest
+import viser
 
 from groundstation.core.types import FlightMode
 from groundstation.flight.fsm import FlightState
-from tests.web.headless import Browser, chromium_missing, click, screenshot, wait_for
+from tests.web.headless import PAGE_QUERY, Browser, chromium_missing, click, screenshot, wait_for
 from web import start_dashboard
 
 pytestmark = [
@@ -205,3 +209,64 @@ def test_arm_take_off_engage_and_abort(flight, operator):
     wait_for(lambda: mode.inner_text() == "LAND", 20, "LAND in the page")
     assert page.get_by_role("button", name="Confirm arm").count() == 0
     screenshot(page, "aborted_land")
+
+
+def test_url_with_the_token_unlocks_a_new_tab(dash, browser, operator):
+    """The URL the ground station prints (.../?token=...) unlocks a tab without typing; a redirect
+    takes the token out of the address bar and leaves a session cookie. (Last but one: later tabs of
+    this browser carry the cookie.)"""
+    page = browser.ctx.new_page()
+    tabs = len(dash.tabs)
+    page.goto(dash.login_url + "&" + PAGE_QUERY.lstrip("?"))
+    try:
+        page.get_by_role("button", name="ABORT → LAND").wait_for(timeout=180_000)
+    except Exception as exc:  # say where it stopped: the redirect, the page, or the tab
+        raise AssertionError(
+            f"URL login page did not come up: at {page.url}, {dash.gate_stats}, "
+            f"tabs {tabs} -> {len(dash.tabs)}"
+        ) from exc
+    assert "token=" not in page.url and PAGE_QUERY.lstrip("?") in page.url
+    wait_for(lambda: "UNLOCKED" in access_text(page), 30, "the tab unlocked by the URL")
+    assert dash.gate_stats.logins >= 1
+    screenshot(page, "url_login")
+    page.close()
+
+
+def test_page_of_another_origin_cannot_open_the_websocket(dash, browser):
+    """A page from another origin in the operator's browser (here another local port: the same
+    site, so even the session cookie goes along) is refused at the upgrade: no tab appears."""
+
+    class Page(http.server.BaseHTTPRequestHandler):
+        def do_GET(self) -> None:  # noqa: N802 (http.server's name)
+            body = b"<html><body>elsewhere</body></html>"
+            self.send_response(200)
+            self.send_header("Content-Type", "text/html")
+            self.send_header("Content-Length", str(len(body)))
+            self.end_headers()
+            self.wfile.write(body)
+
+        def log_message(self, *_: object) -> None:
+            pass
+
+    srv = http.server.ThreadingHTTPServer(("127.0.0.1", 0), Page)
+    threading.Thread(target=srv.serve_forever, daemon=True).start()
+    page = browser.ctx.new_page()
+    try:
+        page.goto(f"http://127.0.0.1:{srv.server_address[1]}/")
+        tabs, refused = len(dash.tabs), dash.gate_stats.refused
+        outcome = page.evaluate(
+            """([url, proto]) => new Promise(done => {
+                const ws = new WebSocket(url, [proto]);
+                ws.onopen = () => { done("open"); ws.close(); };
+                ws.onerror = () => done("error");
+                setTimeout(() => done("timeout"), 20000);
+            })""",
+            [f"ws://127.0.0.1:{dash.port}/", f"viser-v{viser.__version__}"],
+        )
+        assert outcome == "error"
+        assert dash.gate_stats.refused == refused + 1 and "Origin" in dash.gate_stats.last_refusal
+        assert len(dash.tabs) == tabs
+    finally:
+        page.close()
+        srv.shutdown()
+        srv.server_close()
