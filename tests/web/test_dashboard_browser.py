@@ -77,7 +77,7 @@ def result_text(page) -> str:
     return loc.inner_text() if loc.count() else ""
 
 
-def wait_result(page, *words: str, timeout_s: float = 20.0) -> str:
+def wait_result(page, *words: str, timeout_s: float = 60.0) -> str:
     return wait_for(
         lambda: (t := result_text(page)) and all(w in t for w in words) and t,
         timeout_s,

@@ -39,7 +39,8 @@ def _port_free(port: int) -> bool:
         return True
 
 
-def test_bind_beyond_loopback_without_token_is_refused(flight):
+def test_bind_beyond_loopback_without_token_is_refused(flight, no_token_env):
+    """A token made up for the run does not count: beyond loopback one must be configured."""
     with pytest.raises(ValueError, match="token"):
         start_dashboard(flight.app, WebConfig(), host="0.0.0.0", port=0, token="")
     with pytest.raises(ValueError, match="token"):
