@@ -196,7 +196,9 @@ def test_camera_fault_is_no_flow_and_a_failsafe_never_a_false_clearance(kind):
     close_run(run, sim)
     assert rep["collided"] is False
     fe = run.app.pipeline.vision.frontend
-    assert fe is not None and fe.stats.by_status.get("frozen", 0) >= 25, fe.stats.by_status
+    st = fe.stats.by_status if fe is not None else {}
+    # frozen (the same view) or nothing to track (a covered lens): either way no flow
+    assert st.get("frozen", 0) + st.get("no_texture", 0) >= 25, st
     fs = rep["failsafes"]
     assert fs and fs[0]["kind"] in (FailsafeKind.VIDEO_STALE.value, FailsafeKind.FLOW_QUALITY.value)
     t_first_bad = t_fault + cfg.sim.camera.latency_s

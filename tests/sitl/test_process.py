@@ -184,8 +184,8 @@ def test_sitl_is_stopped_when_its_owner_is_signalled(fake_binary, sig):
         sitl_pid = int(owner.stdout.readline())
         assert _alive(sitl_pid)
         owner.send_signal(sig)
-        owner.wait(10.0)
-        deadline = time.monotonic() + 5.0
+        owner.wait(60.0)  # generous: two busy cores (it once took over 10 s in a full suite)
+        deadline = time.monotonic() + 10.0
         while _alive(sitl_pid) and time.monotonic() < deadline:
             time.sleep(0.05)
         assert not _alive(sitl_pid)

@@ -120,7 +120,7 @@ class Browser:
             page, self._first = self._first, None
         else:
             page = self.ctx.new_page()
-        page.goto(url + PAGE_QUERY)
+        page.goto(url + ("&" + PAGE_QUERY[1:] if "?" in url else PAGE_QUERY))
         page.get_by_role("button", name="ABORT → LAND").wait_for(timeout=120_000)
         return page
 

@@ -87,11 +87,32 @@ def wait_result(page, *words: str, timeout_s: float = 60.0) -> str:
 
 @pytest.fixture(scope="module")
 def operator(browser, dash):
-    """The operator's tab: unlocked with the token, holding control."""
-    page = browser.page(dash.url)
-    unlock(page, TOKEN)
+    """The operator's tab, opened with the URL the ground station prints (.../?token=...): the
+    redirect takes the token out of the address bar and leaves a session cookie that unlocks the
+    tab without typing; then it takes control. The cookie is cleared afterwards, so the tabs opened
+    later come watch-only (typing the token is tested with them)."""
+    page = browser.page(dash.login_url)
+    page.wait_for_function("() => !location.search.includes('token=')", timeout=60_000)
+    wait_for(lambda: "UNLOCKED" in access_text(page) or "IN CONTROL" in access_text(page), 30,
+             "the tab unlocked by the URL")
+    browser.ctx.clear_cookies()
+    if "IN CONTROL" not in access_text(page):
+        click(page.get_by_role("button", name="Take control", exact=True))
     wait_for(lambda: "IN CONTROL" in access_text(page), 20, "the operator tab to take control")
     return page
+
+
+@pytest.fixture(scope="module")
+def watcher(browser, dash, operator):
+    """A second tab, without the token: watch-only until it is unlocked by typing the token."""
+    return browser.page(dash.url)
+
+
+def test_printed_url_unlocks_the_tab_and_leaves_no_token_in_it(dash, operator):
+    assert "token=" not in operator.url and PAGE_QUERY.lstrip("?") in operator.url
+    assert dash.gate_stats.logins >= 1
+    assert "IN CONTROL" in access_text(operator)
+    screenshot(operator, "url_login")
 
 
 def test_page_connects_and_shows_the_flight(flight, dash, operator):
@@ -112,8 +133,7 @@ def test_page_connects_and_shows_the_flight(flight, dash, operator):
     screenshot(page, "connected")
 
 
-def test_tab_without_token_cannot_arm(flight, dash, browser, operator):
-    watcher = browser.page(dash.url)
+def test_tab_without_token_cannot_arm(flight, watcher):
     wait_for(lambda: "WATCH ONLY" in access_text(watcher), 20, "watch-only access line")
     click(watcher.get_by_role("button", name="Arm", exact=True))
     txt = wait_result(watcher, "refused", "watch-only")
@@ -125,11 +145,10 @@ def test_tab_without_token_cannot_arm(flight, dash, browser, operator):
     s = flight.app.snapshot()
     assert not s.armed and s.state is FlightState.READY
     screenshot(watcher, "watch_only_refused")
-    watcher.close()
 
 
-def test_control_hand_over_is_visible_in_both_tabs(dash, browser, operator):
-    second = browser.page(dash.url)
+def test_control_hand_over_is_visible_in_both_tabs(dash, operator, watcher):
+    second = watcher
     unlock(second, TOKEN)
     wait_for(lambda: "UNLOCKED" in access_text(second), 20, "second tab unlocked, not in control")
     click(second.get_by_role("button", name="Take control", exact=True))
@@ -209,27 +228,6 @@ def test_arm_take_off_engage_and_abort(flight, operator):
     wait_for(lambda: mode.inner_text() == "LAND", 20, "LAND in the page")
     assert page.get_by_role("button", name="Confirm arm").count() == 0
     screenshot(page, "aborted_land")
-
-
-def test_url_with_the_token_unlocks_a_new_tab(dash, browser, operator):
-    """The URL the ground station prints (.../?token=...) unlocks a tab without typing; a redirect
-    takes the token out of the address bar and leaves a session cookie. (Last but one: later tabs of
-    this browser carry the cookie.)"""
-    page = browser.ctx.new_page()
-    tabs = len(dash.tabs)
-    page.goto(dash.login_url + "&" + PAGE_QUERY.lstrip("?"))
-    try:
-        page.get_by_role("button", name="ABORT → LAND").wait_for(timeout=180_000)
-    except Exception as exc:  # say where it stopped: the redirect, the page, or the tab
-        raise AssertionError(
-            f"URL login page did not come up: at {page.url}, {dash.gate_stats}, "
-            f"tabs {tabs} -> {len(dash.tabs)}"
-        ) from exc
-    assert "token=" not in page.url and PAGE_QUERY.lstrip("?") in page.url
-    wait_for(lambda: "UNLOCKED" in access_text(page), 30, "the tab unlocked by the URL")
-    assert dash.gate_stats.logins >= 1
-    screenshot(page, "url_login")
-    page.close()
 
 
 def test_page_of_another_origin_cannot_open_the_websocket(dash, browser):
