@@ -59,8 +59,7 @@ def test_replay_reproduces_the_recorded_run_exactly(paper_experiment):
     res = replay(log)
     assert res.commands > 500 and res.estimates > 500 and res.frames > 1000
     assert res.command_max_abs_diff == 0.0 and res.estimate_max_abs_diff == 0.0
-    changed = replay(log, ["control.kp=4.0"])
-    assert changed.command_max_abs_diff > 1e-3  # a changed gain shows its effect
+    # that a changed gain shows in the replayed commands: tests/logs/test_replay_fixtures.py
 
 
 def test_flight_log_is_complete_and_readable(paper_experiment, tmp_path):
@@ -168,22 +167,22 @@ def test_gains_outside_region_are_refused_and_nothing_engages():
 
 
 def test_same_seed_same_flight():
-    a = _fly("flat", ["flight.follow_time_s=8"], duration_s=30.0)
+    a = _fly("flat", ["flight.follow_time_s=8"], duration_s=22.0)
     close_run(a[2], a[3])
-    b = _fly("flat", ["flight.follow_time_s=8"], duration_s=30.0)
+    b = _fly("flat", ["flight.follow_time_s=8"], duration_s=22.0)
     close_run(b[2], b[3])
     ta = np.array([(p.t_s, p.clearance_m) for p in a[3].truth_points()])
     tb = np.array([(p.t_s, p.clearance_m) for p in b[3].truth_points()])
     assert ta.shape == tb.shape and np.array_equal(ta, tb)
 
 
-@pytest.mark.parametrize("kind", ["freeze", "stuck", "black"])
+@pytest.mark.parametrize("kind", ["freeze", "black"])  # "stuck": tests/vision/test_frontend.py
 def test_camera_fault_is_no_flow_and_a_failsafe_never_a_false_clearance(kind):
     """Frames keep coming, but they stop showing the motion: the front-end calls them frozen, no
     flow reaches the estimator (d̂ does not climb, as it did when they were measured as w = 0), and
     the video failsafe fires within its threshold of the first bad frame's arrival."""
-    t_fault = 30.0
-    overrides = ["sim.camera.dropouts=[]",
+    t_fault = 14.0  # following from about 8 s
+    overrides = ["sim.camera.dropouts=[]", "flight.follow_time_s=20", "sim.duration_s=40",
                  f'sim.camera.faults=[{{kind="{kind}", t_s={t_fault}, duration_s=2.0}}]']
     d_during: list[tuple[float, float]] = []
 

@@ -169,8 +169,10 @@ def test_sitl_is_stopped_when_its_owner_is_signalled(fake_binary, sig):
     """SIGTERM: the handler stops every SITL, then the default action; SIGINT: KeyboardInterrupt
     unwinds through the context manager."""
     code = textwrap.dedent(f"""
-        import sys, time
+        import signal, sys, time
         from pathlib import Path
+        # a job started in the background by a non-interactive shell inherits SIGINT ignored
+        signal.signal(signal.SIGINT, signal.default_int_handler)
         from drivers.sitl.process import ArduPilotOptions, ArduPilotProcess, free_instance
         with ArduPilotProcess(ArduPilotOptions(Path({str(fake_binary)!r}),
                                                instance=free_instance(30))) as ap:
