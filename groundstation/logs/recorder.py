@@ -3,7 +3,10 @@
 - ``flight.tlog``: every MAVLink message in both directions, pymavlink's tlog format (8-byte
   big-endian µs Unix timestamp, then the raw message); ``mavlogdump.py`` and MAVExplorer read it.
 - ``video.mkv``: the frames as received, lossless (FFV1), plus ``frames.csv`` with each frame's
-  sequence number, arrival time and estimated capture time (ground monotonic seconds).
+  index in its video file, sequence number, arrival time, estimated capture time (ground monotonic
+  seconds) and video file. A frame of another size or colour layout than the file's starts a new
+  segment, ``video-1.mkv``, ``video-2.mkv``, ... (a video file holds one size: OpenCV's writer drops
+  other frames silently), so rows and frames stay in step; a ``video_segment`` record says when.
 - ``signals.jsonl``: the pipeline's inputs and outputs in order (samples, loop ticks, flow,
   estimates, commands, health, transitions, failsafes, requests, simulator truth), one JSON object a
   line: enough for :mod:`groundstation.logs.replay` to re-run the pipeline exactly.
@@ -35,7 +38,7 @@ import struct
 import threading
 import time
 from pathlib import Path
-from typing import IO, Any
+from typing import IO, Any, NamedTuple
 
 import cv2
 import tomli_w
@@ -52,8 +55,11 @@ log = logging.getLogger(__name__)
 _VIDEO_CHECK_FRAMES = 25
 """frames after which the video file must have grown (OpenCV's FFmpeg writer buffers 32 kB)"""
 
+VIDEO_FILE = "video.mkv"
+"""the first video segment's file; the next ones are :func:`segment_file` (k)"""
+
 _FILE_OF_KIND = {"tlog": "flight.tlog", "sig": "signals.jsonl", "samples": "signals.jsonl",
-                 "tick": "signals.jsonl", "frame": "video.mkv"}
+                 "tick": "signals.jsonl"}
 
 
 def config_text(cfg: Config) -> str:
@@ -91,6 +97,9 @@ class FlightRecorder:
         self._abandon = threading.Event()
         self._closed = False
         self._video: cv2.VideoWriter | None = None
+        self._video_shape: tuple[int, ...] | None = None
+        self._video_file = VIDEO_FILE
+        self._segment = 0
         self._video_index = 0
         self.frames_written = 0
         self._frames_at_check = 0
@@ -103,7 +112,7 @@ class FlightRecorder:
             self._tlog: IO[bytes] = open(self.folder / "flight.tlog", "wb", buffering=0)
             self._signals: IO[bytes] = open(self.folder / "signals.jsonl", "wb", buffering=0)
             self._frames_csv: IO[bytes] = open(self.folder / "frames.csv", "wb", buffering=0)
-            _write_all(self._frames_csv, b"index,seq,t_recv_s,t_capture_s\n")
+            _write_all(self._frames_csv, b"index,seq,t_recv_s,t_capture_s,file\n")
             _fsync_dir(self.folder)
         except OSError as exc:
             raise LogDirError(f"flight log {self.folder}: {exc.strerror or exc}") from None
@@ -218,7 +227,8 @@ class FlightRecorder:
         try:
             self._write(item)
         except Exception as exc:  # a failed write costs this record, never the writer
-            self._error(_FILE_OF_KIND.get(item[0], "?"), exc)
+            where = self._video_file if item[0] == "frame" else _FILE_OF_KIND.get(item[0], "?")
+            self._error(where, exc)
         else:
             with self._lock:
                 self._written += 1
@@ -279,18 +289,39 @@ class FlightRecorder:
             _write_all(self._signals, b"".join(_json_line(r) for r in tick_records(item[1])))
         elif kind == "frame":
             _, seq, t_recv, t_cap, image = item
+            if self._video is not None and image.shape != self._video_shape:
+                self._new_segment(t_recv, image.shape)
             if self._video is None:
-                h, w = image.shape[:2]
-                self._video = cv2.VideoWriter(str(self.folder / "video.mkv"),
-                                              cv2.VideoWriter.fourcc(*"FFV1"), 25.0, (w, h),
-                                              isColor=image.ndim == 3)
-                if not self._video.isOpened():
-                    self._video = None
-                    raise OSError("cannot open the FFV1 video writer")
-            self._video.write(image)  # OpenCV reports no error: see _check_video
-            _write_all(self._frames_csv, f"{self._video_index},{seq},{t_recv!r},{t_cap!r}\n".encode())
+                self._open_video(image)
+            assert self._video is not None
+            self._video.write(image)  # OpenCV reports no error: see _sync
+            _write_all(self._frames_csv,
+                       f"{self._video_index},{seq},{t_recv!r},{t_cap!r},{self._video_file}\n".encode())
             self._video_index += 1
             self.frames_written += 1
+
+    def _open_video(self, image: Any) -> None:
+        h, w = image.shape[:2]
+        video = cv2.VideoWriter(str(self.folder / self._video_file), cv2.VideoWriter.fourcc(*"FFV1"),
+                                25.0, (w, h), isColor=image.ndim == 3)
+        if not video.isOpened():
+            raise OSError(f"cannot open the FFV1 video writer for {self._video_file}")
+        self._video, self._video_shape = video, image.shape
+        self._frames_at_check, self._video_size_at_check = self.frames_written, 0
+
+    def _new_segment(self, t_recv: float, shape: tuple[int, ...]) -> None:
+        """The frame size changed: close this file (fsync'd), the next frames go to the next one."""
+        assert self._video is not None and self._video_shape is not None
+        self._guard("fsync", self._sync)
+        self._video.release()
+        old, old_shape = self._video_file, self._video_shape
+        self._video, self._video_shape = None, None
+        self._segment += 1
+        self._video_file, self._video_index = segment_file(self._segment), 0
+        log.warning("flight log %s: video %s -> %s, new segment %s", self.folder,
+                    "x".join(map(str, old_shape)), "x".join(map(str, shape)), self._video_file)
+        self._write_signal({"type": "video_segment", "t": t_recv, "file": self._video_file,
+                            "previous": old, "shape": list(shape), "previous_shape": list(old_shape)})
 
     def _write_signal(self, rec: dict[str, Any]) -> None:
         _write_all(self._signals, _json_line(rec))
@@ -300,7 +331,7 @@ class FlightRecorder:
         writer's, and reports no write error: a video that stops growing while frames go in is one)."""
         for f in (self._tlog, self._signals, self._frames_csv):
             os.fsync(f.fileno())
-        video = self.folder / "video.mkv"
+        video = self.folder / self._video_file
         if self._video is None or not video.exists():
             return
         fd = os.open(video, os.O_RDONLY)
@@ -354,13 +385,35 @@ def read_signals(folder: Path) -> list[dict[str, Any]]:
     return out
 
 
-def read_frames(folder: Path) -> list[tuple[int, int, float, float]]:
-    """(index, seq, t_recv_s, t_capture_s) of every recorded frame."""
+class FrameRow(NamedTuple):
+    """One row of a log's ``frames.csv``."""
+
+    file_index: int
+    """the frame's index in its video file"""
+    seq: int
+    t_recv_s: float
+    t_capture_s: float
+    file: str
+    """its video file (a log from before segments: ``video.mkv``)"""
+
+
+def segment_file(k: int) -> str:
+    """The file of video segment ``k`` (0: ``video.mkv``)."""
+    return VIDEO_FILE if k == 0 else f"video-{k}.mkv"
+
+
+def read_frames(folder: Path) -> list[FrameRow]:
+    """Every recorded frame's row (a torn last line after a ``kill -9`` is skipped)."""
     rows = []
     with open(Path(folder) / "frames.csv", encoding="utf-8") as f:
         next(f, None)
         for line in f:
             parts = line.strip().split(",")
-            if len(parts) == 4:
-                rows.append((int(parts[0]), int(parts[1]), float(parts[2]), float(parts[3])))
+            if len(parts) not in (4, 5):
+                continue
+            try:
+                rows.append(FrameRow(int(parts[0]), int(parts[1]), float(parts[2]), float(parts[3]),
+                                     parts[4] if len(parts) == 5 else VIDEO_FILE))
+            except ValueError:
+                continue
     return rows

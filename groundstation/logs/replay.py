@@ -67,29 +67,35 @@ class ReplayResult:
 
 
 class _Frames:
+    """The recorded frames by sequence number, read in order from their video segments."""
+
     def __init__(self, folder: Path) -> None:
-        self.rows = {seq: (idx, t_recv) for idx, seq, t_recv, _ in read_frames(folder)}
-        self.cap = cv2.VideoCapture(str(folder / "video.mkv"))
-        self.next_index = 0
+        self.folder = folder
+        self.rows = {r.seq: r for r in read_frames(folder)}
+        self.caps: dict[str, tuple[cv2.VideoCapture, list[int]]] = {}
+        """file -> (its reader, [the index of its next frame])"""
 
     def get(self, seq: int) -> VideoFrame | None:
         row = self.rows.get(seq)
         if row is None:
             return None
-        idx, t_recv = row
-        while self.next_index <= idx:
-            ok, img = self.cap.read()
-            self.next_index += 1
+        if row.file not in self.caps:
+            self.caps[row.file] = (cv2.VideoCapture(str(self.folder / row.file)), [0])
+        cap, nxt = self.caps[row.file]
+        while nxt[0] <= row.file_index:
+            ok, img = cap.read()
+            nxt[0] += 1
             if not ok:
                 return None
-            if self.next_index - 1 == idx:
+            if nxt[0] - 1 == row.file_index:
                 if img.ndim == 3 and np.array_equal(img[:, :, 0], img[:, :, 1]):
                     img = np.ascontiguousarray(img[:, :, 0])
-                return VideoFrame(seq=seq, t_recv_s=t_recv, image=np.asarray(img, dtype=np.uint8))
+                return VideoFrame(seq=seq, t_recv_s=row.t_recv_s, image=np.asarray(img, dtype=np.uint8))
         return None
 
     def close(self) -> None:
-        self.cap.release()
+        for cap, _ in self.caps.values():
+            cap.release()
 
 
 def _diff(a: Any, b: Any) -> float:

@@ -263,3 +263,32 @@ def test_a_secret_override_is_known_as_one():
     assert is_secret_key(Config, "web.token")
     assert not is_secret_key(Config, "web.host") and not is_secret_key(Config, "control.kp")
     assert not is_secret_key(Config, "nope.token") and not is_secret_key(Config, "web.token.x")
+
+
+def test_a_resolution_change_starts_a_new_video_segment_and_replay_reads_every_frame(tmp_path):
+    """The camera changes its size mid-flight: each size goes to its own file, every row has its
+    frame (the first version wrote 61 rows for 25 frames), and the replay's reader finds each one."""
+    from groundstation.logs.replay import _Frames
+
+    rng = np.random.default_rng(3)
+    sizes = [(48, 64), (60, 80), (48, 64, 3)]
+    images = [rng.integers(0, 256, size=sh, dtype=np.uint8) for sh in sizes for _ in range(5)]
+    rec = FlightRecorder(tmp_path / "run", _cfg(), 0.0)
+    for k, img in enumerate(images):
+        rec.frame(VideoFrame(seq=100 + k, t_recv_s=float(k), image=img), float(k) - 0.05)
+    h = rec.close(timeout_s=20.0)
+    assert h.ok, h.text()
+    rows = read_frames(tmp_path / "run")
+    assert [r.file for r in rows] == ["video.mkv"] * 5 + ["video-1.mkv"] * 5 + ["video-2.mkv"] * 5
+    assert [r.file_index for r in rows] == list(range(5)) * 3
+    segs = [r for r in read_signals(tmp_path / "run") if r["type"] == "video_segment"]
+    assert [(s["file"], s["t"], s["shape"]) for s in segs] == [("video-1.mkv", 5.0, [60, 80]),
+                                                             ("video-2.mkv", 10.0, [48, 64, 3])]
+    frames = _Frames(tmp_path / "run")
+    try:
+        for k in (0, 4, 5, 9, 12, 14):  # in order, skipping some, across the segments
+            fr = frames.get(100 + k)
+            assert fr is not None and fr.t_recv_s == float(k)
+            assert np.array_equal(fr.image, images[k])  # FFV1 is lossless
+    finally:
+        frames.close()
