@@ -3,28 +3,13 @@ at once in the snapshot the dashboard reads, in its alerts and in the pre-flight
 
 from __future__ import annotations
 
-import errno
-
 import pytest
 
 from groundstation.cli.session import close_run, fly_sim
 from groundstation.config import load_scenario
+from tests.logs.faultyfiles import FullDisk
 
 pytestmark = pytest.mark.slow
-
-
-class _Full:
-    def __init__(self, real):
-        self.real = real
-
-    def write(self, data):
-        raise OSError(errno.ENOSPC, "No space left on device")
-
-    def fileno(self):
-        return self.real.fileno()
-
-    def close(self):
-        self.real.close()
 
 
 def test_write_errors_mid_flight_show_in_the_snapshot_and_the_flight_goes_on(tmp_path):
@@ -37,7 +22,7 @@ def test_write_errors_mid_flight_show_in_the_snapshot_and_the_flight_goes_on(tmp
         rec = app.flight_log
         if "frames_at_fault" not in seen and app.clock.now() - app.t_start_s > 1.0:
             seen["frames_at_fault"] = app.stats.frames_processed
-            rec._signals, rec._tlog = _Full(rec._signals), _Full(rec._tlog)  # the disk fills up
+            rec._signals, rec._tlog = FullDisk(rec._signals), FullDisk(rec._tlog)  # the disk fills up
 
     rep, run, sim = fly_sim(cfg, lockstep=True, log_dir=tmp_path / "log", on_tick=on_tick,
                             duration_s=4.0)

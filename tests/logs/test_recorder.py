@@ -5,7 +5,6 @@ writing, secrets never reach the log."""
 from __future__ import annotations
 
 import dataclasses
-import errno
 import logging
 import os
 import threading
@@ -21,6 +20,7 @@ from groundstation.flight.records import LogHealth
 from groundstation.logs.recorder import FlightRecorder, config_text, read_frames, read_signals
 from groundstation.logs.report import flight_log_summary
 from groundstation.ports import VideoFrame
+from tests.logs.faultyfiles import FullDisk, Stuck
 
 TOKEN = "tok-4f1c9a-very-secret"
 
@@ -38,43 +38,13 @@ def _wait(pred, timeout_s: float = 20.0) -> bool:
     return pred()
 
 
-class _Failing:
-    """A file whose writes fail like a full disk."""
-
-    def __init__(self, real):
-        self.real = real
-
-    def write(self, data):
-        raise OSError(errno.ENOSPC, "No space left on device")
-
-    def fileno(self):
-        return self.real.fileno()
-
-    def close(self):
-        self.real.close()
-
-
-class _Stuck(_Failing):
-    """A file whose writes hang (a dead NFS server) until released."""
-
-    def __init__(self, real, release: threading.Event):
-        super().__init__(real)
-        self.release = release
-        self.entered = threading.Event()
-
-    def write(self, data):
-        self.entered.set()
-        self.release.wait()
-        return self.real.write(data)
-
-
 def test_a_failed_write_costs_its_record_and_shows_at_once(tmp_path, caplog):
     rec = FlightRecorder(tmp_path / "run", _cfg(), 0.0)
     try:
         rec.event("before", 1.0)
         assert _wait(lambda: rec.health().records_written >= 1)
         real = rec._signals
-        rec._signals = _Failing(real)  # the disk fills up mid-flight
+        rec._signals = FullDisk(real)  # the disk fills up mid-flight
         with caplog.at_level(logging.ERROR, logger="groundstation.logs.recorder"):
             for k in range(5):
                 rec.event("lost", 2.0 + k)
@@ -98,7 +68,7 @@ def test_a_failed_write_costs_its_record_and_shows_at_once(tmp_path, caplog):
 def test_the_loop_never_waits_and_overflow_is_counted(tmp_path):
     release = threading.Event()
     rec = FlightRecorder(tmp_path / "run", _cfg(), 0.0, max_queued=10)
-    stuck = _Stuck(rec._signals, release)
+    stuck = Stuck(rec._signals, release)
     rec._signals = stuck
     try:
         rec.event("first", 0.0)
@@ -117,7 +87,7 @@ def test_the_loop_never_waits_and_overflow_is_counted(tmp_path):
 def test_images_held_in_memory_are_bounded(tmp_path):
     release = threading.Event()
     rec = FlightRecorder(tmp_path / "run", _cfg(), 0.0, max_queued_frames=3)
-    stuck = _Stuck(rec._signals, release)
+    stuck = Stuck(rec._signals, release)
     rec._signals = stuck
     try:
         rec.event("first", 0.0)
@@ -135,7 +105,7 @@ def test_images_held_in_memory_are_bounded(tmp_path):
 def test_close_with_a_stuck_writer_returns_within_its_bound(tmp_path, caplog):
     release = threading.Event()
     rec = FlightRecorder(tmp_path / "run", _cfg(), 0.0)
-    stuck = _Stuck(rec._signals, release)
+    stuck = Stuck(rec._signals, release)
     rec._signals = stuck
     try:
         rec.event("stuck", 0.0)
