@@ -13,12 +13,10 @@ For each new frame (time of capture passed in) and the previous one:
    within ``fb_max_px`` of where they started;
 4. conversion to the sphere and de-rotation by the relative rotation (``derotate_discrete``: both
    observations in the mid-rotation body frame, no Omega×p linearisation);
-5. per window the robust point-wise fit of eq. (7) (``fit_translational_flow``, unbiased on partial
-   windows) and the paper's window average (eq. 10 with the moments summed over the same points),
-   with the gain tensor that makes the estimate exact for any true normal
-   (:mod:`groundstation.core.measurement`); over all windows the full planar flow matrix
-   M = V nᵀ (the estimator's measurement: it holds the slope independently of the vertical
-   velocity); with the velocity known, the plane fit n = eta/d.
+5. the fits (:mod:`groundstation.core.windowfit`): per window the robust point-wise fit of eq. (7)
+   and the paper's window average (eq. 10) with the gain tensor; over all windows the full planar
+   flow matrix M = V nᵀ (the estimator's measurement: it holds the slope independently of the
+   vertical velocity); with the velocity known, the plane fit n = eta/d.
 
 The number of pyramid levels adapts to the prediction error of the previous pair (a good
 gyro prediction needs few levels), with a retry at full depth when tracking collapses.
@@ -35,33 +33,13 @@ from numpy.typing import ArrayLike, NDArray
 
 from groundstation.core.camera import CameraModel, SphereProjector
 from groundstation.core.flow import derotate_discrete
-from groundstation.core.frames import (
-    E3,
-    frame_from_normal_and_heading,
-    normalize,
-    rot_z_to,
-    so3_log,
-)
+from groundstation.core.frames import E3, normalize, rot_z_to, so3_log
 from groundstation.core.frontend_params import FrontEndParams
 from groundstation.core.history import AttitudeHistory
-from groundstation.core.measurement import (
-    FlowEstimator,
-    FlowMeasurement,
-    FrontEndStatus,
-    WindowFlow,
-)
-from groundstation.core.pointfit import (
-    fit_flow_matrix,
-    fit_plane_normal_fast,
-    fit_translational_flow_fast,
-    inv3_or_pinv,
-    kabsch,
-    rotate_matrix_cov,
-    sym_sum,
-    translational_flow,
-    window_gains,
-)
+from groundstation.core.measurement import FlowMeasurement, FrontEndStatus
+from groundstation.core.pointfit import kabsch, translational_flow
 from groundstation.core.window import cap_points_local
+from groundstation.core.windowfit import fit_windows
 
 Arr = NDArray[np.float64]
 _EYE = np.eye(3)
@@ -362,49 +340,18 @@ class FlowFrontEnd:
         Pm, Fm, Rm = derotate_discrete(P0_good, P1_good, R0, R1, dt)
         omega_img = so3_log(kabsch(P1_good, P0_good)) / dt
         omega_hist = so3_log(R01) / dt
-        # 5. fits per window
-        windows: list[WindowFlow] = []
-        inl_all = np.zeros(len(gi), dtype=bool)
-        wid_g = wid[gi]
-        for k, a in enumerate(axes):
-            sel = np.flatnonzero(wid_g == k) if len(axes) > 1 else None
-            Pk, Fk = (Pm, Fm) if sel is None else (Pm[sel], Fm[sel])
-            wf = self._fit_window(a, Pk, Fk, Rm, course_ned, R0, n_vis[k], len(Pk))
-            if wf is None:
-                if k == 0:
-                    self._set(FrontEndStatus.TOO_FEW_POINTS)
-                    return None
-                continue
-            window, inl = wf
-            windows.append(window)
-            if sel is None:
-                inl_all = inl
-            else:
-                inl_all[sel[inl]] = True
-        n_inl = int(np.count_nonzero(inl_all))
-        all_in = n_inl == len(inl_all)
-        Pi, Fi = (Pm, Fm) if all_in else (Pm[inl_all], Fm[inl_all])
-        M_ned = M_cov = None
-        if p.fit_matrix and n_inl >= max(p.min_points, 16):
-            # the window fits already removed the outliers: one re-weighting is enough here
-            mf = fit_flow_matrix(Pi, Fi, huber_k=p.huber_k, reject_k=p.reject_k, iterations=2)
-            if mf.n_used >= 16 and np.all(np.isfinite(mf.M)):
-                M_ned = Rm @ mf.M @ Rm.T
-                M_cov = rotate_matrix_cov(Rm, mf.cov)
-        n_fit = n_cov = v_used = None
-        if v_ned is not None:
-            v_used = np.asarray(v_ned, dtype=float)
-            nf = fit_plane_normal_fast(Pi, Fi, Rm.T @ v_used, huber_k=p.huber_k,
-                                       reject_k=p.reject_k, iterations=p.irls_iterations)
-            if np.all(np.isfinite(nf.x)):
-                n_fit, n_cov = Rm @ nf.x, Rm @ nf.cov @ Rm.T
+        # 5. fits per window, the flow matrix, the plane normal (core.windowfit)
+        fits = fit_windows(p, axes, Pm, Fm, Rm, wid[gi], n_vis, course_ned, R0, v_ned)
+        if fits is None:
+            self._set(FrontEndStatus.TOO_FEW_POINTS)
+            return None
         self._set(FrontEndStatus.OK)
         return FlowMeasurement(
-            t_meas_s=0.5 * (f0.t_s + f1.t_s), t0_s=f0.t_s, t1_s=f1.t_s, windows=tuple(windows),
+            t_meas_s=0.5 * (f0.t_s + f1.t_s), t0_s=f0.t_s, t1_s=f1.t_s, windows=fits.windows,
             R_ned_frd=Rm, omega_frd=omega_hist, omega_img_frd=omega_img, uv0_px=uv0[gi],
-            uv1_px=uv1[gi], inlier_px=inl_all, n_fit_ned=n_fit, n_fit_cov_ned=n_cov, M_ned=M_ned,
-            M_cov_ned=M_cov,
-            v_ned_used=v_used, fb_rejected=fb_rejected, lk_failed=lk_failed, seq0=f0.seq,
+            uv1_px=uv1[gi], inlier_px=fits.inliers, n_fit_ned=fits.n_fit_ned,
+            n_fit_cov_ned=fits.n_fit_cov_ned, M_ned=fits.M_ned, M_cov_ned=fits.M_cov_ned,
+            v_ned_used=fits.v_ned_used, fb_rejected=fb_rejected, lk_failed=lk_failed, seq0=f0.seq,
             seq1=f1.seq)
 
     def _stood_still(self, uv0: Arr, uv1: Arr, uv1_pred: Arr, P0: Arr, R0: Arr,
@@ -425,43 +372,3 @@ class FlowFrontEnd:
             flow_px = speed * dt * f_px / d_bound_m
             expected = max(expected, float(np.median(flow_px)))
         return expected >= p.frozen_min_expected_px and moved < p.frozen_ratio * expected
-
-    def _fit_window(self, axis_ned: Arr, P: Arr, F: Arr, Rm: Arr,
-                    course_ned: ArrayLike | None, R0: Arr, n_visible: int,
-                    n_tracked: int) -> tuple[WindowFlow, NDArray[np.bool_]] | None:
-        p = self.params
-        if len(P) < p.min_points:
-            return None
-        eta_b = Rm.T @ axis_ned
-        fit = fit_translational_flow_fast(P, F, eta_b, huber_k=p.huber_k, reject_k=p.reject_k,
-                                          iterations=p.irls_iterations,
-                                          weighting=p.fit_weighting)  # type: ignore[arg-type]
-        inl = fit.inliers
-        if fit.n_used < p.min_points or not np.all(np.isfinite(fit.x)):
-            return None
-        Pi_, Fi = (P, F) if fit.n_used == len(P) else (P[inl], F[inl])
-        est = p.estimator
-        G, A = window_gains(Pi_, eta_b, est, p.fit_weighting)  # type: ignore[arg-type]
-        # eq. (10) with the moments summed over the same points: x = -Λ⁻¹ Σ pdot_i,
-        # Λ = Σ <p_i, eta_hat> pi_i (uniform area weights cancel)
-        Lam = A if est is FlowEstimator.EQ10 else sym_sum(Pi_, Pi_ @ eta_b)
-        Lam_inv = inv3_or_pinv(Lam)
-        x_eq10 = -(Lam_inv @ Fi.sum(axis=0))
-        if est is FlowEstimator.LSQ:
-            x_b, cov_b = fit.x, fit.cov
-        else:
-            x_b = x_eq10
-            cov_b = fit.sigma**2 * Lam_inv @ sym_sum(Pi_, np.ones(len(Pi_))) @ Lam_inv.T
-        # the gain tensor in NED: w_ned = (1/d) Σ_j eta'_j G_ned[j] v_ned, with
-        # G_b[k] = Σ_j R[k, j] G[j] for eta'_ned (Σ_k (Rᵀ eta')_k G_k) and G_ned[k] = R G_b[k] Rᵀ
-        Gb = (Rm @ G.reshape(3, 9)).reshape(3, 3, 3)
-        G_ned = Rm @ Gb @ Rm.T
-        heading = R0[:, 0] if course_ned is None else np.asarray(course_ned, dtype=float)
-        window = WindowFlow(
-            direction_ned=axis_ned.copy(),
-            R_ned_win=frame_from_normal_and_heading(axis_ned, heading),
-            w_ned=Rm @ x_b, w_cov_ned=Rm @ cov_b @ Rm.T, gain_ned=G_ned, w_lsq_ned=Rm @ fit.x,
-            w_eq10_ned=Rm @ x_eq10, n_points=p.n_points, n_visible=n_visible, n_tracked=n_tracked,
-            n_inliers=int(fit.n_used), coverage=n_visible / p.n_points,
-            residual_rms=fit.residual_rms)
-        return window, inl
