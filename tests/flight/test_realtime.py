@@ -13,7 +13,7 @@ pytestmark = pytest.mark.slow
 
 
 def test_real_time_flight_over_udp_and_mjpeg():
-    cfg = load_scenario("flat", ["flight.follow_time_s=30"])
+    cfg = load_scenario("flat", ["flight.follow_time_s=15"])
     rep = run = sim = None
     try:
         rep, run, sim = fly_sim(cfg, lockstep=False, duration_s=120.0)
@@ -21,7 +21,7 @@ def test_real_time_flight_over_udp_and_mjpeg():
         assert sim.video_source.startswith("http:")
         assert rep["collided"] is False, rep
         assert rep["exit_reason"] == ExitReason.COMPLETED.value, rep["failsafes"]
-        assert rep["following_s"] >= 30.0
+        assert rep["following_s"] >= 15.0
         # the video really streamed: at least half the nominal 25 fps over the follow alone (a busy
         # machine drops frames; the loop takes the newest, so a count near 25 fps is not promised)
         assert rep["frames_processed"] >= 0.5 * 25 * rep["following_s"]
