@@ -22,6 +22,7 @@ from groundstation.core.types import (
     BatterySample,
     FlightMode,
     ImuSample,
+    LandedStateSample,
     PositionSample,
     StatusText,
     VehicleStatus,
@@ -152,7 +153,7 @@ class LinkEvent:
 
 LinkSample = (
     AttitudeSample | ImuSample | VelocitySample | PositionSample | BatterySample | VehicleStatus
-    | StatusText | LinkEvent
+    | StatusText | LinkEvent | LandedStateSample
 )
 
 

@@ -19,13 +19,20 @@ from groundstation.core.types import (
     AttitudeSample,
     BatterySample,
     ImuSample,
+    LandedState,
+    LandedStateSample,
     PositionSample,
     VelocitySample,
 )
 
-Sample = AttitudeSample | ImuSample | VelocitySample | PositionSample | BatterySample
+Sample = (AttitudeSample | ImuSample | VelocitySample | PositionSample | BatterySample
+          | LandedStateSample)
 Converter = Callable[[Any, float, float], list[Sample]]
 """``converter(msg, t_meas_s, t_recv_s)``"""
+
+
+class UnknownEnum(ValueError):
+    """A field holds a value its enum does not define (counted apart from non-finite fields)."""
 
 
 def _vec(*values: float) -> Arr:
@@ -124,6 +131,16 @@ def battery_status(msg: Any, t_meas: float, t_recv: float) -> list[Sample]:
     return [BatterySample(t_recv, voltage, current, remaining)]
 
 
+def extended_sys_state(msg: Any, t_meas: float, t_recv: float) -> list[Sample]:
+    """The autopilot's land detector (``landed_state``, MAV_LANDED_STATE); an undefined value
+    raises :class:`UnknownEnum` (the session drops and counts it)."""
+    try:
+        state = LandedState(int(msg.landed_state))
+    except ValueError as exc:
+        raise UnknownEnum(f"EXTENDED_SYS_STATE.landed_state = {msg.landed_state!r}") from exc
+    return [LandedStateSample(t_recv, state)]
+
+
 #: message name → converter; the IMU family feeds one "IMU" stream
 CONVERTERS: dict[str, Converter] = {
     "ATTITUDE": attitude,
@@ -135,4 +152,5 @@ CONVERTERS: dict[str, Converter] = {
     "GLOBAL_POSITION_INT": global_position_int,
     "SYS_STATUS": sys_status,
     "BATTERY_STATUS": battery_status,
+    "EXTENDED_SYS_STATE": extended_sys_state,
 }

@@ -97,9 +97,9 @@ class MavlinkSession:
         self.meter = RateMeter(cfg.rate_window_s)
         self.samples: deque[LinkSample] = deque(maxlen=100000)
         self.counters: dict[str, int] = {
-            "foreign_system": 0, "other_component": 0, "nonfinite": 0, "out_of_order": 0,
-            "handler_errors": 0, "statustext": 0, "dropped_samples": 0, "gate_violations": 0,
-            "implausible": 0, "second_autopilot": 0, "spoofed_source": 0,
+            "foreign_system": 0, "other_component": 0, "nonfinite": 0, "unknown_enum": 0,
+            "out_of_order": 0, "handler_errors": 0, "statustext": 0, "dropped_samples": 0,
+            "gate_violations": 0, "implausible": 0, "second_autopilot": 0, "spoofed_source": 0,
         }
         self.target_system: int | None = cfg.target_system or None
         self.target_component = cfg.target_component or 1
@@ -357,6 +357,10 @@ class MavlinkSession:
             self.meter.tick(kind, t_meas)
         try:
             out = conv(m, t_meas, t)
+        except decode.UnknownEnum as exc:
+            self.counters["unknown_enum"] += 1
+            log.debug("dropped %s: %s", kind, exc)
+            return
         except ValueError:
             self.counters["nonfinite"] += 1
             return

@@ -74,7 +74,7 @@ RATE_SETTERS = {
     "RAW_IMU": "set_rate_raw_imu",
     "LOCAL_POSITION_NED": "set_rate_position_velocity_ned",
     "GLOBAL_POSITION_INT": "set_rate_velocity_ned", "BATTERY_STATUS": "set_rate_battery",
-    "SYS_STATUS": "set_rate_battery",
+    "SYS_STATUS": "set_rate_battery", "EXTENDED_SYS_STATE": "set_rate_landed_state",
 }
 #: our stream names → the name the rate meter counts (one per MAVSDK subscription)
 METER_NAME = {"ATTITUDE": "ATTITUDE_QUATERNION", "SYS_STATUS": "BATTERY_STATUS"}

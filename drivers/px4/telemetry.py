@@ -31,7 +31,13 @@ from groundstation.core.plausibility import (
     check_sample,
     implausible_time,
 )
-from groundstation.core.types import FlightMode, StatusText, VehicleStatus
+from groundstation.core.types import (
+    FlightMode,
+    LandedState,
+    LandedStateSample,
+    StatusText,
+    VehicleStatus,
+)
 from groundstation.ports import Clock, LinkEvent, LinkEventKind, LinkLost, LinkSample
 
 if TYPE_CHECKING:
@@ -59,7 +65,7 @@ class Px4Telemetry:
         self.samples: deque[LinkSample] = deque(maxlen=100000)
         self.sync = ClockSync(cfg.timesync_window, cfg.reboot_backjump_s)
         self.meter = RateMeter(cfg.rate_window_s)
-        self.counters = {"nonfinite": 0, "out_of_order": 0, "callback_errors": 0,
+        self.counters = {"nonfinite": 0, "unknown_enum": 0, "out_of_order": 0, "callback_errors": 0,
                          "foreign_system": 0, "statustext": 0, "gate_violations": 0, "implausible": 0}
         self.bounds = SensorBounds()
         """physical bounds: samples beyond them are dropped and counted ("implausible")"""
@@ -95,6 +101,7 @@ class Px4Telemetry:
         telemetry.subscribe_position_velocity_ned(g(self._on_posvel))
         telemetry.subscribe_battery(g(self._on_battery))
         telemetry.subscribe_status_text(g(self._on_text))
+        telemetry.subscribe_landed_state(g(self._on_landed))
         direct.subscribe_message("HEARTBEAT", g(self._on_heartbeat))
         direct.subscribe_message("TIMESYNC", g(self._on_timesync))
         with self.lock:
@@ -184,6 +191,16 @@ class Px4Telemetry:
     def _on_battery(self, b: Any, t: float) -> None:
         self.meter.tick("BATTERY_STATUS", t)
         self._push(convert.battery(b, t))
+
+    def _on_landed(self, state: Any, t: float) -> None:
+        """MAVSDK's LandedState has MAV_LANDED_STATE's numbers; another value is dropped, counted."""
+        self.meter.tick("EXTENDED_SYS_STATE", t)
+        try:
+            landed = LandedState(int(state))
+        except (ValueError, TypeError):
+            self.counters["unknown_enum"] += 1
+            return
+        self.samples.append(LandedStateSample(t, landed))
 
     def _on_text(self, s: Any, t: float) -> None:
         st = convert.status_text(s, t)

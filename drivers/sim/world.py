@@ -67,6 +67,9 @@ __all__ = [
 LAND_MAX_NORMAL_MPS = 1.0
 LAND_MAX_TANGENTIAL_MPS = 0.5
 LAND_MAX_TILT_DEG = 30.0
+#: on the ground, above this fraction of the weight's normal component the inner loop can tilt the
+#: vehicle on its feet (below it the weight keeps them flat)
+GROUND_TILT_THRUST_RATIO = 0.5
 
 
 def load_true_camera(cfg: Config) -> CameraModel:
@@ -146,6 +149,8 @@ class World:
         self._state = _State.LANDED
         self._skip_contact = 0
         self.collision: CollisionRecord | None = None
+        self.touchdowns_s: list[float] = []
+        """times the vehicle came to rest on the terrain from flight (the truth of a contact)"""
         self._contact_r = max(vc.gear_height_m, vc.arm_m) + 0.02
         a = vc.arm_m / math.sqrt(2.0)
         self._contact_pts_frd = np.array([[0.0, 0.0, vc.gear_height_m], [a, a, 0.0], [a, -a, 0.0],
@@ -218,13 +223,7 @@ class World:
                 veh.step(self._R_d, self._thrust_cmd_n, wind, dt)
                 self._check_contact()
             elif self._state == _State.LANDED:
-                thrust = veh.motors.step(self._thrust_cmd_n if self._R_d is not None else 0.0, dt)
-                veh.attitude.reset()
-                # lift-off once the thrust beats the weight's component along the normal
-                nrm = self._ground_normal
-                if (self._R_d is not None and thrust * float(body.R_ned_frd[:, 2] @ nrm)
-                        > self.hover_thrust_n * float(nrm[2])):
-                    self._state = _State.FLYING
+                self._ground_step(wind, dt)
             else:
                 veh.motors.step(0.0, dt)
             self._bat.integrate(veh.motors.thrust_n if self._R_d is not None else 0.0, dt)
@@ -233,6 +232,81 @@ class World:
                 self._poses.append((body.p_ned.copy(), body.R_ned_frd.copy()))
             if self.tick >= self._next_capture_tick:
                 self._capture()
+
+    def _ground_step(self, wind: Arr, dt: float) -> None:
+        """One tick resting on the terrain: the feet cannot go into it, Coulomb friction
+        (``sim.vehicle.friction_mu``) holds them until the force along the terrain beats
+        mu times the normal force, then they slide against it; lift-off once the net force points
+        away from the terrain. With enough thrust the inner loop tilts the vehicle on its feet (a
+        tilted thrust pushes it along the ground); tilted beyond LAND_MAX_TILT_DEG it tips over."""
+        veh = self.vehicle
+        body = veh.body
+        m = self.mass_kg
+        n = self._ground_normal
+        p0, v0 = body.p_ned.copy(), body.v_ned.copy()
+        weight_n = self.hover_thrust_n * float(n[2])
+        if self._R_d is not None and veh.motors.thrust_n > GROUND_TILT_THRUST_RATIO * weight_n:
+            veh.step(self._R_d, self._thrust_cmd_n, wind, dt)  # attitude free, translation below
+            force = m * body.accel_ned
+        else:
+            thrust = veh.motors.step(self._thrust_cmd_n if self._R_d is not None else 0.0, dt)
+            veh.attitude.reset()
+            body.R_ned_frd = self._ground_frame(body.R_ned_frd, n)
+            body.omega_frd = np.zeros(3)
+            force = body.force_ned(thrust, wind)
+        f_n = float(force @ n)
+        if self._R_d is not None and f_n < 0.0:
+            self._state = _State.FLYING  # the net force lifts it off: free flight from this tick
+            return
+        f_t = force - f_n * n
+        v_t = v0 - float(v0 @ n) * n
+        speed = float(np.linalg.norm(v_t))
+        grip = self.cfg.sim.vehicle.friction_mu * max(f_n, 0.0)
+        if speed < 1e-6:
+            push = float(np.linalg.norm(f_t))
+            a = np.zeros(3) if push <= grip else (f_t - grip * f_t / push) / m
+            v1 = v_t + a * dt
+        else:
+            a = (f_t - grip * v_t / speed) / m
+            v1 = v_t + a * dt
+            if float(v1 @ v_t) <= 0.0:  # friction stops it within the tick
+                v1 = np.zeros(3)
+                a = -v_t / dt
+        R, omega = body.R_ned_frd, body.omega_frd
+        if speed < 1e-6 and not v1.any():  # held by friction: where it was
+            body.set_state(p0, v1, R, omega)
+            body.accel_ned = a
+            self._check_tipped(R, n)
+            return
+        p1 = p0 + 0.5 * (v_t + v1) * dt
+        n1 = self.terrain.normal_below(p1)
+        p1 = p1 + (self.terrain.clearance(p1) - self.cfg.sim.vehicle.gear_height_m) * n1
+        if not np.allclose(n1, n):
+            R = self._ground_frame(R, n1)
+            omega = np.zeros(3)
+        body.set_state(p1, v1, R, omega)
+        body.accel_ned = a
+        self._ground_normal = n1
+        self._check_tipped(R, n1)
+
+    def _check_tipped(self, R: Arr, n: Arr) -> None:
+        tilt = math.degrees(math.acos(min(1.0, max(-1.0, float(R[:, 2] @ n)))))
+        if tilt >= LAND_MAX_TILT_DEG:
+            self._collide(f"tipped over on the ground: tilt {tilt:.0f} deg")
+
+    @staticmethod
+    def _ground_frame(R: Arr, n: Arr) -> Arr:
+        """Feet flat on the facet of normal ``n``, the heading of ``R`` kept."""
+        return frame_from_normal_and_heading(n, np.array([R[0, 0], R[1, 0], 0.0]))
+
+    def _collide(self, reason: str) -> None:
+        body = self.vehicle.body
+        p, v = body.p_ned.copy(), body.v_ned.copy()
+        self.collision = CollisionRecord(self.t_s, p, v, float(np.linalg.norm(v)), reason)
+        log.warning("collision at t = %.3f s: %s", self.t_s, reason)
+        self._state = _State.CRASHED
+        body.set_state(p, np.zeros(3), body.R_ned_frd, np.zeros(3))
+        self.vehicle.motors.thrust_n = 0.0
 
     def _check_contact(self) -> None:
         if self._skip_contact > 0:
@@ -265,17 +339,15 @@ class World:
         if (i == 0 and v_n < LAND_MAX_NORMAL_MPS and v_t < LAND_MAX_TANGENTIAL_MPS
                 and tilt < LAND_MAX_TILT_DEG):
             self._state = _State.LANDED
+            self.touchdowns_s.append(self.t_s)
+            # feet on the facet; the motion along it goes on (friction from the next tick)
+            v_along = v - v_n * n
             self._rest_on_ground(math.atan2(body.R_ned_frd[1, 0], body.R_ned_frd[0, 0]))
+            body.v_ned = v_along
             return
         what = "landing gear" if i == 0 else "rotor arm"
-        reason = (f"{what} hit the terrain at {v_n:.2f} m/s into it, {v_t:.2f} m/s along it, "
-                  f"tilt {tilt:.0f} deg")
-        self.collision = CollisionRecord(self.t_s, p.copy(), v.copy(), float(np.linalg.norm(v)),
-                                         reason)
-        log.warning("collision at t = %.3f s: %s", self.t_s, reason)
-        self._state = _State.CRASHED
-        body.set_state(p, np.zeros(3), body.R_ned_frd, np.zeros(3))
-        self.vehicle.motors.thrust_n = 0.0
+        self._collide(f"{what} hit the terrain at {v_n:.2f} m/s into it, {v_t:.2f} m/s along it, "
+                      f"tilt {tilt:.0f} deg")
 
     # --- camera ---------------------------------------------------------------------------------
 
@@ -357,7 +429,7 @@ class World:
         d = plane.offset_m - float(n[0] * p[0] + n[1] * p[1] + n[2] * p[2])
         landed = self._state == _State.LANDED
         crashed = self._state == _State.CRASHED
-        accel = np.zeros(3) if (landed or crashed) else body.accel_ned.copy()
+        accel = np.zeros(3) if crashed else body.accel_ned.copy()
         f = accel.copy()
         f[2] -= GRAVITY_MPS2
         R = body.R_ned_frd

@@ -20,6 +20,13 @@ class FallbackMode(enum.Enum):
     ALT_HOLD = "alt_hold"
 
 
+class ContactAction(enum.Enum):
+    CLIMB = "climb"
+    """straight up at climb_rate_mps for contact_climb_s, then hover level (the operator decides)"""
+    LAND = "land"
+    """stop commanding (the autopilot levels), LAND mode: it disarms once landed"""
+
+
 class ClearanceAction(enum.Enum):
     CLIMB = "climb"
     """climb at climb_rate_mps until the clearance is back above 1.5 d_min, then resume"""
@@ -80,6 +87,11 @@ class FailsafeConfig:
     d_min_m: float = param(0.3, lo=0.05, hi=100.0, unit="m", doc="smallest allowed estimated clearance")
     clearance_action: ClearanceAction = param(ClearanceAction.CLIMB, choices=tuple(ClearanceAction))
     climb_rate_mps: float = param(0.5, lo=0.1, hi=5.0, unit="m/s")
+    contact_action: ContactAction = param(
+        ContactAction.CLIMB, choices=tuple(ContactAction),
+        doc="what to do when the vehicle rests on the terrain while commanded (core.contact)")
+    contact_climb_s: float = param(
+        3.0, lo=0.5, hi=30.0, unit="s", doc="contact_action = climb: climb this long, then hover")
     lyapunov_rise_tol: float = param(
         0.3,
         lo=0.01,

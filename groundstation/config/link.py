@@ -69,6 +69,9 @@ class LinkConfig:
                                            doc="GLOBAL_POSITION_INT rate; 0 = off")
     sys_status_rate_hz: float = param(2.0, lo=0.0, hi=50.0, unit="Hz", doc="SYS_STATUS rate")
     battery_rate_hz: float = param(1.0, lo=0.0, hi=50.0, unit="Hz", doc="BATTERY_STATUS rate")
+    landed_state_rate_hz: float = param(
+        5.0, lo=0.0, hi=50.0, unit="Hz",
+        doc="EXTENDED_SYS_STATE rate (the autopilot's land detector, a contact cue); 0 = off")
     imu_fallback_s: float = param(
         2.0, lo=0.2, hi=30.0, unit="s",
         doc="HIGHRES_IMU not seen this long after the request: fall back to SCALED_IMU, then "
@@ -139,6 +142,7 @@ class LinkConfig:
             "GLOBAL_POSITION_INT": self.global_position_rate_hz,
             "SYS_STATUS": self.sys_status_rate_hz,
             "BATTERY_STATUS": self.battery_rate_hz,
+            "EXTENDED_SYS_STATE": self.landed_state_rate_hz,
         }
         return {k: v for k, v in rates.items() if v > 0.0}
 

@@ -160,6 +160,8 @@ class SimVehicleConfig:
     gear_height_m: float = param(0.08, lo=0.0, hi=2.0, unit="m",
                                  doc="centre of mass (and camera) above the feet")
     arm_m: float = param(0.23, lo=0.0, hi=5.0, unit="m", doc="rotor distance from the centre")
+    friction_mu: float = param(0.6, lo=0.0, hi=2.0,
+                               doc="Coulomb friction of the feet on the terrain (static = sliding)")
     start_yaw_deg: float = param(0.0, lo=-180.0, hi=180.0, unit="deg")
     battery_cells: int = param(3, lo=1, hi=14)
     battery_capacity_mah: float = param(2200.0, lo=100.0, hi=100000.0, unit="mAh")

@@ -54,8 +54,9 @@ class LinearFlowRegulator(TerrainFollowingController):
                       z_t: Arr, dt_s: float) -> float:
         c, g = self.config, self.gains
         err = w_xt - ref.omega_star
-        self._int_n = float(np.clip(self._int_n + g.ki_per_s * c.kp * err * dt_s,
-                                    -g.int_limit_n, g.int_limit_n))
+        if not inp.hold_integrators:  # ground contact suspected: no wind-up
+            self._int_n = float(np.clip(self._int_n + g.ki_per_s * c.kp * err * dt_s,
+                                        -g.int_limit_n, g.int_limit_n))
         lead = 0.0
         if g.lead:
             if self._w_filt is None or dt_s <= 0.0:

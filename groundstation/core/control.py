@@ -91,6 +91,8 @@ class ControlInput:
     """true clearance d (simulation only: the ideal-rangefinder baseline)"""
     clearance_rate_mps: float | None = None
     """its rate ḋ"""
+    hold_integrators: bool = False
+    """keep the velocity integrators where they are (ground contact suspected: no wind-up)"""
 
 
 def law_11(
@@ -195,8 +197,9 @@ class TerrainFollowingController:
         st = self._state
         dt = 0.0 if st.t_last_s is None else max(0.0, min(inp.t_s - st.t_last_s, 0.2))
         lim = c.vel_int_limit_mps2
-        int_x = float(np.clip(st.int_x + c.k_vel_int_per_s2 * e_x * dt, -lim, lim))
-        int_y = float(np.clip(st.int_y + c.k_vel_int_per_s2 * e_y * dt, -lim, lim))
+        k_int = 0.0 if inp.hold_integrators else c.k_vel_int_per_s2
+        int_x = float(np.clip(st.int_x + k_int * e_x * dt, -lim, lim))
+        int_y = float(np.clip(st.int_y + k_int * e_y * dt, -lim, lim))
         self._state = replace(st, int_x=int_x, int_y=int_y, t_last_s=inp.t_s)
         # flow expressed along the travel axis of the plane (w_xt of eq. 11)
         w_ned = R_t @ np.asarray(inp.w_t, dtype=float)

@@ -23,11 +23,14 @@ from groundstation.core.types import (
     AttitudeSample,
     BatterySample,
     ImuSample,
+    LandedStateSample,
     PositionSample,
     VelocitySample,
 )
 
-Checked = AttitudeSample | ImuSample | VelocitySample | PositionSample | BatterySample
+Checked = (AttitudeSample | ImuSample | VelocitySample | PositionSample | BatterySample
+           | LandedStateSample)
+"""(a landed state has no physical bound: its enum is checked where it is decoded)"""
 
 
 @dataclass(frozen=True, slots=True)

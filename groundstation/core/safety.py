@@ -23,6 +23,8 @@ class FailsafeKind(enum.Enum):
     VEHICLE_DISARMED = "vehicle_disarmed"
     OUTPUT_GATE = "output_gate"
     """a target failed the output gate (core.gate): the driver sent the safe hold instead"""
+    CONTACT = "contact"
+    """the vehicle rests on the terrain while commanded (core.contact)"""
 
 
 @dataclass(frozen=True)

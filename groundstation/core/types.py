@@ -154,6 +154,29 @@ class VehicleStatus:
     """MAV_STATE"""
 
 
+class LandedState(enum.Enum):
+    """The autopilot's own land detector (MAV_LANDED_STATE, from EXTENDED_SYS_STATE or MAVSDK)."""
+
+    UNDEFINED = 0
+    ON_GROUND = 1
+    IN_AIR = 2
+    TAKEOFF = 3
+    LANDING = 4
+
+
+@dataclass(frozen=True, slots=True)
+class LandedStateSample:
+    """What the autopilot's land detector says now (it carries no vehicle time: stamped on receipt)."""
+
+    t_recv_s: float
+    state: LandedState
+
+    def __post_init__(self) -> None:
+        check_finite("LandedStateSample.t", self.t_recv_s)
+        if not isinstance(self.state, LandedState):
+            raise ValueError(f"LandedStateSample.state: not a LandedState: {self.state!r}")
+
+
 @dataclass(frozen=True, slots=True)
 class StatusText:
     t_recv_s: float

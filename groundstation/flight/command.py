@@ -46,6 +46,8 @@ class CommandInputs:
     setpoints: Setpoints
     truth: TruthSample | None = None
     """simulation only: the rangefinder baseline and the KNOWN slope mode read it"""
+    hold_integrators: bool = False
+    """ground contact suspected: the law's integrators stay where they are"""
 
 
 class Commander:
@@ -81,6 +83,8 @@ class Commander:
         self.active_mode = CommandMode.NONE
         self._throttles: deque[tuple[float, float]] = deque(maxlen=16)
         """(t, throttle) of the recent targets, for the hover-throttle estimate"""
+        self.hold_hover_learning = False
+        """set while ground contact is suspected: the ground, not the thrust, carries the weight"""
 
     @property
     def hover_throttle(self) -> float:
@@ -99,7 +103,7 @@ class Commander:
 
     def on_imu(self, s: ImuSample, tilt_rad: float) -> None:
         """The thrust the IMU feels now follows the throttle sent about one motor lag earlier."""
-        if not self._throttles or self.active_mode is CommandMode.NONE:
+        if not self._throttles or self.active_mode is CommandMode.NONE or self.hold_hover_learning:
             return
         t_want = s.t_meas_s - self.cfg.vehicle.thrust_lag_s
         t_cmd, throttle = self._throttles[0]
@@ -139,6 +143,7 @@ class Commander:
                 hover_thrust_n=self.hover_thrust_n,
                 clearance_m=d_true,
                 clearance_rate_mps=d_dot,
+                hold_integrators=x.hold_integrators,
             )
             ref = Reference(
                 omega_star=sp.omega_star, v_star_mps=sp.v_star_mps, yaw_rad=yaw, course_ned=self.course_ned
@@ -151,6 +156,8 @@ class Commander:
         if x.mode is CommandMode.CLIMB:
             target = sp.v_star_mps * self.course_ned + np.array([0.0, 0.0, -self.cfg.failsafe.climb_rate_mps])
             return self._hold(x.t_s, yaw, v, target)
+        if x.mode is CommandMode.CLIMB_LEVEL:
+            return self._hold(x.t_s, yaw, v, np.array([0.0, 0.0, -self.cfg.failsafe.climb_rate_mps]))
         if x.mode is CommandMode.RAMP:
             return self._hold(x.t_s, yaw, v, np.array([0.0, 0.0, -self.cfg.flight.takeoff_climb_mps]))
         return None

@@ -26,6 +26,7 @@ import time
 from dataclasses import dataclass, field
 
 from groundstation.config import Config
+from groundstation.core.contact import ContactVerdict
 from groundstation.core.estimator import TerrainEstimate
 from groundstation.core.types import AttitudeCommand, StatusText
 from groundstation.flight.clock import CooperativeClock
@@ -229,9 +230,10 @@ class FlightApp:
             flow = self._process_frame(new) if new is not None else None
             t_frontend = stage.lap()
             est = self.pipeline.estimate(t)
+            contact = self.pipeline.contact(t, self.supervisor.setpoints)
             t_estimator = stage.lap()
             health, video_health = self.link.health(), self.video.health()
-            obs = self._observe(t, est, health, video_health)
+            obs = self._observe(t, est, health, video_health, contact)
             mode = self.supervisor.step(obs)
             self._run_actions()
             truth = self.truth.current() if self.truth is not None else None
@@ -317,7 +319,7 @@ class FlightApp:
         return sent
 
     def _observe(self, t: float, est: TerrainEstimate | None, health: LinkHealth,
-                 video_health: VideoHealth) -> Observations:
+                 video_health: VideoHealth, contact: ContactVerdict | None = None) -> Observations:
         p = self.pipeline
         tel = p.telemetry
         self.preflight = live_checks(self.preflight, health, video_health, tel.last_velocity_recv_s,
@@ -331,7 +333,7 @@ class FlightApp:
             valid_flow_age_s=t - self.last_valid_flow_recv_s, height_m=tel.height_above_start_m,
             clearance_m=None if est is None else est.d_m,
             lyapunov=p.lyapunov(est, self.supervisor.setpoints),
-            preflight_ok=self.preflight.ok, distance_m=tel.distance_since_engage_m)
+            preflight_ok=self.preflight.ok, distance_m=tel.distance_since_engage_m, contact=contact)
 
     # --- link actions -------------------------------------------------------------------------
 

@@ -16,6 +16,15 @@ values. Three parts, each owning its state, in the order a frame goes through th
 from __future__ import annotations
 
 from groundstation.config import Config
+from groundstation.core.contact import (
+    NO_CONTACT,
+    ContactInputs,
+    ContactParams,
+    ContactState,
+    ContactVerdict,
+    commanded_accel_ned,
+    update_contact,
+)
 from groundstation.core.estimator import TerrainEstimate
 from groundstation.core.frames import quat_to_rot, yaw_of
 from groundstation.core.plausibility import PositionTrack, SensorBounds, check_sample
@@ -25,6 +34,7 @@ from groundstation.core.types import (
     AttitudeSample,
     BatterySample,
     ImuSample,
+    LandedStateSample,
     PositionSample,
     VehicleStatus,
     VelocitySample,
@@ -35,6 +45,11 @@ from groundstation.flight.telemetry import Telemetry
 from groundstation.flight.types import CommandMode
 from groundstation.flight.vision import VisionChain
 from groundstation.ports import LinkSample, TruthSample, VideoFrame
+
+LANDED_MAX_AGE_S = 2.0
+"""an older land-detector report is not a cue"""
+COMMAND_MAX_AGE_S = 0.5
+"""the commanded acceleration is compared only while the last target is this recent"""
 
 
 class Pipeline:
@@ -48,6 +63,11 @@ class Pipeline:
         """samples beyond the physical bounds that reached the pipeline (the drivers drop them
         already; replay or another source may not)"""
         self._positions = PositionTrack()
+        self.contact_params = ContactParams()
+        self.contact_verdict = NO_CONTACT
+        """the newest :meth:`contact` verdict (a suspicion freezes the integrators)"""
+        self._contact = ContactState()
+        self._last_cmd: AttitudeCommand | None = None
 
     # --- inputs ---------------------------------------------------------------------------------
 
@@ -76,6 +96,8 @@ class Pipeline:
             tel.on_battery(s)
         elif isinstance(s, VehicleStatus):
             tel.on_status(s)
+        elif isinstance(s, LandedStateSample):
+            tel.on_landed(s)
 
     def on_frame(self, frame: VideoFrame) -> FlowResult:
         return self.vision.add_frame(frame, self.telemetry.velocity_ned)
@@ -102,9 +124,30 @@ class Pipeline:
         if mode is not self.commander.active_mode and self.commander.enter(mode):
             self.telemetry.distance_since_engage_m = 0.0
         self.telemetry.engaged = mode is CommandMode.FOLLOW
-        return self.commander.command(
-            CommandInputs(t_s, mode, estimate, self.telemetry.v_filt, setpoints, truth)
+        cmd = self.commander.command(
+            CommandInputs(t_s, mode, estimate, self.telemetry.v_filt, setpoints, truth,
+                          hold_integrators=self.contact_verdict.suspected)
         )
+        self._last_cmd = cmd
+        return cmd
+
+    def contact(self, t_s: float, setpoints: Setpoints) -> ContactVerdict:
+        """Advance the ground-contact detector (core.contact) to ``t_s``, once per loop iteration
+        before the command; a suspicion holds the law's integrators and the hover learning."""
+        tel = self.telemetry
+        landed = tel.landed
+        state = landed.state if landed is not None and t_s - landed.t_recv_s <= LANDED_MAX_AGE_S else None
+        mode = self.commander.active_mode
+        cmd = self._last_cmd if mode is not CommandMode.NONE else None
+        a_cmd = None
+        if cmd is not None and t_s - cmd.t_s <= COMMAND_MAX_AGE_S:
+            a_cmd = commanded_accel_ned(cmd, self.cfg.vehicle.mass_kg)
+        demand = abs(setpoints.v_star_mps) if mode is CommandMode.FOLLOW else 0.0
+        x = ContactInputs(t_s, state, tel.velocity_ned, tel.accel_ned, a_cmd, demand)
+        self._contact, verdict = update_contact(self._contact, x, self.contact_params)
+        self.contact_verdict = verdict
+        self.commander.hold_hover_learning = verdict.suspected
+        return verdict
 
     def lyapunov(self, estimate: TerrainEstimate | None, sp: Setpoints) -> float | None:
         """L of eq. (15) for a valid estimate."""

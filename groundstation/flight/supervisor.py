@@ -9,6 +9,10 @@ Safety rules, in order of precedence:
 2. Link lost or telemetry stale: stop commanding / hand over to the fallback mode.
 3. Video or flow lost: hold level at hover thrust up to ``failsafe.hold_s``, then the fallback mode.
 4. Clearance below d_min or the Lyapunov function rising: climb (or abort), then resume.
+
+Ground contact (core.contact, :meth:`Supervisor._contact`) comes right after the stale telemetry:
+the clearance estimate cannot be trusted to recover from it, so the climb it starts does not resume
+following.
 """
 
 from __future__ import annotations
@@ -16,7 +20,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 from groundstation.config import Config
-from groundstation.config.flight import ClearanceAction, FallbackMode, TakeoffMethod
+from groundstation.config.flight import ClearanceAction, ContactAction, FallbackMode, TakeoffMethod
 from groundstation.core.safety import (
     FailsafeKind,
     LyapunovMonitor,
@@ -69,6 +73,7 @@ class Supervisor:
     _takeoff_height: float = 0.0
     _preflight_bad_since: float | None = None
     _gate_fault: bool = False
+    _contact_climb_since: float | None = None
 
     _outbox: list[Action] = field(default_factory=list)
 
@@ -211,6 +216,9 @@ class Supervisor:
             )
             self._fallback(t, fs.fallback_mode, "telemetry stale")
             return CommandMode.NONE
+        contact = self._contact(obs)
+        if contact is not None:
+            return contact
         video = found.get(FailsafeKind.VIDEO_STALE) or found.get(FailsafeKind.FLOW_QUALITY)
         if s is FlightState.FOLLOWING:
             if video:
@@ -371,6 +379,41 @@ class Supervisor:
         self._set_mode(t, fm, reason)
         target = state or (FlightState.LANDING if fm is FlightMode.LAND else FlightState.ABORTED)
         self.fsm.go(t, target, f"{reason}: vehicle to {fm.value}")
+
+    def _contact(self, obs: Observations) -> CommandMode | None:
+        """Ground contact in FOLLOWING, HOVER, HOLD or CLIMB: the failsafe once, then
+        ``failsafe.contact_action``: climb straight up for ``contact_climb_s`` then hover level (LAND
+        if still on the ground), or LAND at once. The command mode when it takes the step, else None.
+        """
+        t, fs, v = obs.t_s, self.cfg.failsafe, obs.contact
+        if self._contact_climb_since is not None:
+            if self.fsm.state is not FlightState.CLIMB:
+                self._contact_climb_since = None
+            elif t - self._contact_climb_since < fs.contact_climb_s:
+                return CommandMode.CLIMB_LEVEL
+            else:
+                self._contact_climb_since = None
+                if v is not None and v.suspected:
+                    self._fallback(t, FallbackMode.LAND, "still on the ground after the contact climb: "
+                                   + v.reason, FlightState.LANDING)
+                    return CommandMode.NONE
+                self.fsm.go(t, FlightState.HOVER,
+                            f"climbed {fs.contact_climb_s:g} s off the ground contact: holding level")
+                return CommandMode.HOLD_LEVEL
+        if v is None or not v.contact or self.fsm.state not in (
+                FlightState.FOLLOWING, FlightState.HOVER, FlightState.HOLD, FlightState.CLIMB):
+            return None
+        if fs.contact_action is ContactAction.LAND:
+            self._failsafe(t, FailsafeKind.CONTACT, "LAND (the autopilot levels, lands, disarms)", v.reason)
+            self._fallback(t, FallbackMode.LAND, "ground contact", FlightState.LANDING)
+            return CommandMode.NONE
+        self._failsafe(t, FailsafeKind.CONTACT,
+                       f"climb at {fs.climb_rate_mps:g} m/s for {fs.contact_climb_s:g} s, then hover",
+                       v.reason)
+        self._contact_climb_since = t
+        self.engaged_at_s = None
+        self.fsm.go(t, FlightState.CLIMB, "ground contact: " + v.reason)
+        return CommandMode.CLIMB_LEVEL
 
     def on_gate_violation(self, t: float, violations: tuple[str, ...]) -> None:
         """The driver's output gate replaced a target by the safe hold: a fault, recorded once per

@@ -10,12 +10,13 @@ import numpy as np
 from numpy.typing import NDArray
 
 from groundstation.config import Config
-from groundstation.core.frames import quat_to_rot
+from groundstation.core.frames import E3, GRAVITY_MPS2, quat_to_rot
 from groundstation.core.thrust import AccelBias
 from groundstation.core.types import (
     AttitudeSample,
     BatterySample,
     ImuSample,
+    LandedStateSample,
     PositionSample,
     VehicleStatus,
     VelocitySample,
@@ -31,6 +32,10 @@ class Telemetry:
         self.velocity_ned: NDArray[np.float64] | None = None
         self.position_ned: NDArray[np.float64] | None = None
         self.battery: BatterySample | None = None
+        self.landed: LandedStateSample | None = None
+        """the autopilot's land detector, newest report"""
+        self.accel_ned: NDArray[np.float64] | None = None
+        """newest measured acceleration R f + g e3 (bias removed), NED, m/s²"""
         self.status: VehicleStatus | None = None
         self.last_attitude_recv_s = NEVER
         """newest attitude or IMU receipt"""
@@ -66,7 +71,9 @@ class Telemetry:
             return s
         if self.armed:
             self.accel_bias.add_specific_force(s.t_meas_s, R @ s.accel_frd)
-        return replace(s, accel_frd=s.accel_frd - R.T @ self.accel_bias.bias_ned())
+        out = replace(s, accel_frd=s.accel_frd - R.T @ self.accel_bias.bias_ned())
+        self.accel_ned = R @ out.accel_frd + GRAVITY_MPS2 * E3
+        return out
 
     def on_velocity(self, s: VelocitySample) -> None:
         if self.armed:
@@ -88,6 +95,9 @@ class Telemetry:
 
     def on_position(self, s: PositionSample) -> None:
         self.position_ned = s.p_ned
+
+    def on_landed(self, s: LandedStateSample) -> None:
+        self.landed = s
 
     def on_battery(self, s: BatterySample) -> None:
         self.battery = s

@@ -5,6 +5,7 @@ from __future__ import annotations
 import enum
 from dataclasses import dataclass
 
+from groundstation.core.contact import ContactVerdict
 from groundstation.core.safety import FailsafeKind
 from groundstation.core.types import FlightMode, VehicleStatus
 
@@ -15,6 +16,9 @@ class CommandMode(enum.Enum):
     """level, hover thrust, horizontal and vertical velocity to zero"""
     CLIMB = "climb"
     """level-ish climb at the failsafe climb rate, keeping the forward speed"""
+    CLIMB_LEVEL = "climb_level"
+    """straight up at the failsafe climb rate, horizontal velocity to zero (off the ground after a
+    contact)"""
     RAMP = "ramp"
     """thrust-ramp take-off: climb at the take-off climb rate"""
     FOLLOW = "follow"
@@ -53,6 +57,8 @@ class Observations:
     preflight_ok: bool
     distance_m: float = 0.0
     """distance flown since engaging"""
+    contact: ContactVerdict | None = None
+    """the ground-contact detector's verdict this iteration (None: not run)"""
 
 
 @dataclass(frozen=True)

@@ -135,6 +135,7 @@ def replay(folder: str | Path, overrides: list[str] | None = None, cfg: Config |
                 pipe.commander.yaw_hold_rad = rec.get("yaw_hold")
                 sp = Setpoints(*[getattr(cfg.control, k) if k in changed else rec[k] for k in keys])
                 cmd = None
+                pipe.contact(t, sp)
                 if rec.get("commanded"):
                     cmd = pipe.command(t, mode, sp, est)
                 elif mode is not last_mode:

@@ -17,6 +17,8 @@ from groundstation.core.types import (
     BatterySample,
     FlightMode,
     ImuSample,
+    LandedState,
+    LandedStateSample,
     PositionSample,
     StatusText,
     VehicleStatus,
@@ -34,6 +36,7 @@ SAMPLE_TYPES: dict[str, type] = {
     "status": VehicleStatus,
     "statustext": StatusText,
     "event": LinkEvent,
+    "landed": LandedStateSample,
 }
 _NAME_OF = {v: k for k, v in SAMPLE_TYPES.items()}
 
@@ -66,6 +69,8 @@ def record_to_sample(rec: dict[str, Any]) -> Any:
     kwargs = {k: v for k, v in rec.items() if k != "stype"}
     if cls is VehicleStatus:
         kwargs["mode"] = FlightMode(kwargs["mode"])
+    if cls is LandedStateSample:
+        kwargs["state"] = LandedState(kwargs["state"])
     if cls is LinkEvent:
         kwargs["kind"] = LinkEventKind(kwargs["kind"])
         for k in ("mode", "previous_mode"):
