@@ -24,6 +24,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from drivers.sim.fastmath import quat_to_rot_fast, rot_to_quat_fast
+from drivers.sim.ground import ground_step
 from drivers.sim.render import Renderer, RenderOptions
 from drivers.sim.sensors import (
     AhrsModel,
@@ -67,9 +68,6 @@ __all__ = [
 LAND_MAX_NORMAL_MPS = 1.0
 LAND_MAX_TANGENTIAL_MPS = 0.5
 LAND_MAX_TILT_DEG = 30.0
-#: on the ground, above this fraction of the weight's normal component the inner loop can tilt the
-#: vehicle on its feet (below it the weight keeps them flat)
-GROUND_TILT_THRUST_RATIO = 0.5
 
 
 def load_true_camera(cfg: Config) -> CameraModel:
@@ -234,70 +232,16 @@ class World:
                 self._capture()
 
     def _ground_step(self, wind: Arr, dt: float) -> None:
-        """One tick resting on the terrain: the feet cannot go into it, Coulomb friction
-        (``sim.vehicle.friction_mu``) holds them until the force along the terrain beats
-        mu times the normal force, then they slide against it; lift-off once the net force points
-        away from the terrain. With enough thrust the inner loop tilts the vehicle on its feet (a
-        tilted thrust pushes it along the ground); tilted beyond LAND_MAX_TILT_DEG it tips over."""
-        veh = self.vehicle
-        body = veh.body
-        m = self.mass_kg
-        n = self._ground_normal
-        p0, v0 = body.p_ned.copy(), body.v_ned.copy()
-        weight_n = self.hover_thrust_n * float(n[2])
-        if self._R_d is not None and veh.motors.thrust_n > GROUND_TILT_THRUST_RATIO * weight_n:
-            veh.step(self._R_d, self._thrust_cmd_n, wind, dt)  # attitude free, translation below
-            force = m * body.accel_ned
-        else:
-            thrust = veh.motors.step(self._thrust_cmd_n if self._R_d is not None else 0.0, dt)
-            veh.attitude.reset()
-            body.R_ned_frd = self._ground_frame(body.R_ned_frd, n)
-            body.omega_frd = np.zeros(3)
-            force = body.force_ned(thrust, wind)
-        f_n = float(force @ n)
-        if self._R_d is not None and f_n < 0.0:
-            self._state = _State.FLYING  # the net force lifts it off: free flight from this tick
+        """Resting on the terrain (drivers.sim.ground): friction, lift-off, tipping over."""
+        vc = self.cfg.sim.vehicle
+        g = ground_step(self.vehicle, self.terrain, self._ground_normal, self._R_d, self._thrust_cmd_n,
+                        wind, vc.friction_mu, vc.gear_height_m, dt)
+        if g.lifted:
+            self._state = _State.FLYING
             return
-        f_t = force - f_n * n
-        v_t = v0 - float(v0 @ n) * n
-        speed = float(np.linalg.norm(v_t))
-        grip = self.cfg.sim.vehicle.friction_mu * max(f_n, 0.0)
-        if speed < 1e-6:
-            push = float(np.linalg.norm(f_t))
-            a = np.zeros(3) if push <= grip else (f_t - grip * f_t / push) / m
-            v1 = v_t + a * dt
-        else:
-            a = (f_t - grip * v_t / speed) / m
-            v1 = v_t + a * dt
-            if float(v1 @ v_t) <= 0.0:  # friction stops it within the tick
-                v1 = np.zeros(3)
-                a = -v_t / dt
-        R, omega = body.R_ned_frd, body.omega_frd
-        if speed < 1e-6 and not v1.any():  # held by friction: where it was
-            body.set_state(p0, v1, R, omega)
-            body.accel_ned = a
-            self._check_tipped(R, n)
-            return
-        p1 = p0 + 0.5 * (v_t + v1) * dt
-        n1 = self.terrain.normal_below(p1)
-        p1 = p1 + (self.terrain.clearance(p1) - self.cfg.sim.vehicle.gear_height_m) * n1
-        if not np.allclose(n1, n):
-            R = self._ground_frame(R, n1)
-            omega = np.zeros(3)
-        body.set_state(p1, v1, R, omega)
-        body.accel_ned = a
-        self._ground_normal = n1
-        self._check_tipped(R, n1)
-
-    def _check_tipped(self, R: Arr, n: Arr) -> None:
-        tilt = math.degrees(math.acos(min(1.0, max(-1.0, float(R[:, 2] @ n)))))
-        if tilt >= LAND_MAX_TILT_DEG:
-            self._collide(f"tipped over on the ground: tilt {tilt:.0f} deg")
-
-    @staticmethod
-    def _ground_frame(R: Arr, n: Arr) -> Arr:
-        """Feet flat on the facet of normal ``n``, the heading of ``R`` kept."""
-        return frame_from_normal_and_heading(n, np.array([R[0, 0], R[1, 0], 0.0]))
+        self._ground_normal = g.normal_ned
+        if g.tilt_deg >= LAND_MAX_TILT_DEG:
+            self._collide(f"tipped over on the ground: tilt {g.tilt_deg:.0f} deg")
 
     def _collide(self, reason: str) -> None:
         body = self.vehicle.body
