@@ -4,9 +4,14 @@ in flight; an undefined landed_state is dropped and counted, never passed on."""
 
 from __future__ import annotations
 
+import time
+
+import pytest
+
 from drivers.mavlink.codec import MavCodec
 from groundstation.core.types import LandedState, LandedStateSample
 from tests.links.lockrig import make_lockrig
+from tests.links.rig import make_rig
 
 
 def _landed(samples) -> list[LandedStateSample]:
@@ -45,3 +50,22 @@ def test_unknown_landed_state_dropped_and_counted():
     assert r.link.health().counters["unknown_enum"] == n0 + 1
     got = _landed(r.samples)[m0:]
     assert [s.state for s in got] == [LandedState.IN_AIR]
+
+
+@pytest.mark.parametrize("kind", ["ardupilot", "px4"])
+def test_landed_state_over_udp_from_both_links(kind):
+    """Over a real UDP socket, through pymavlink (ArduPilot) and MAVSDK's landed state (PX4)."""
+    r = make_rig(kind)
+    try:
+        r.link.connect(10.0)
+        assert r.link.request_rates({"EXTENDED_SYS_STATE": 5.0})["EXTENDED_SYS_STATE"]
+        got: list[LandedStateSample] = []
+        end = time.monotonic() + 5.0
+        while not got and time.monotonic() < end:
+            got += _landed(r.link.poll())
+            time.sleep(0.02)
+        assert got and got[0].state is LandedState.ON_GROUND
+    finally:
+        r.link.close()
+        r.runner.stop()
+        r.transport.close()
