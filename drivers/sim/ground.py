@@ -5,7 +5,8 @@ the terrain; Coulomb friction (one coefficient, static = sliding) holds them unt
 the facet beats mu times the normal force, then they slide against it; the net force pointing away
 from the terrain is a lift-off. With thrust above ``TILT_THRUST_RATIO`` of the weight's normal
 component the vehicle's inner loop can tilt it on its feet (a tilted thrust then pushes it along the
-ground); below that the weight keeps the feet flat.
+ground); below that the weight puts the feet back flat (the attitude is otherwise left as it is:
+the SITL bridge shows ArduPilot the world's snaps as rotations).
 """
 
 from __future__ import annotations
@@ -33,6 +34,8 @@ class GroundStep:
     """the facet under the feet now"""
     tilt_deg: float
     """body z against the facet's normal"""
+    tilting: bool = False
+    """the inner loop had the attitude this tick (the feet go back flat when it stops)"""
 
 
 def feet_flat(R_ned_frd: Arr, normal_ned: Arr) -> Arr:
@@ -60,23 +63,27 @@ def coulomb(force_n: Arr, v_ned: Arr, n: Arr, mu: float, mass_kg: float, dt_s: f
 
 
 def ground_step(veh: Vehicle, terrain: Terrain, n: Arr, R_d: Arr | None, thrust_cmd_n: float,
-                wind_ned: Arr, mu: float, gear_height_m: float, dt_s: float) -> GroundStep:
-    """Advance ``veh`` one tick resting on the facet of normal ``n`` (into the terrain)."""
+                wind_ned: Arr, mu: float, gear_height_m: float, dt_s: float,
+                tilting: bool = False) -> GroundStep:
+    """Advance ``veh`` one tick resting on the facet of normal ``n`` (into the terrain);
+    ``tilting``: the previous tick's :attr:`GroundStep.tilting`."""
     body = veh.body
     m = body.params.mass_kg
     p0, v0 = body.p_ned.copy(), body.v_ned.copy()
     weight_n = m * GRAVITY_MPS2 * float(n[2])
-    if R_d is not None and veh.motors.thrust_n > TILT_THRUST_RATIO * weight_n:
+    tilt_now = R_d is not None and veh.motors.thrust_n > TILT_THRUST_RATIO * weight_n
+    if tilt_now:
         veh.step(R_d, thrust_cmd_n, wind_ned, dt_s)  # attitude free; the translation is redone below
         force = m * body.accel_ned
     else:
         thrust = veh.motors.step(thrust_cmd_n if R_d is not None else 0.0, dt_s)
         veh.attitude.reset()
-        body.R_ned_frd = feet_flat(body.R_ned_frd, n)
-        body.omega_frd = np.zeros(3)
+        if tilting:
+            body.R_ned_frd = feet_flat(body.R_ned_frd, n)
+            body.omega_frd = np.zeros(3)
         force = body.force_ned(thrust, wind_ned)
     if R_d is not None and float(force @ n) < 0.0:
-        return GroundStep(True, n, 0.0)
+        return GroundStep(True, n, 0.0, tilt_now)
     v1, a = coulomb(force, v0, n, mu, m, dt_s)
     R, omega = body.R_ned_frd, body.omega_frd
     n1 = n
@@ -91,4 +98,4 @@ def ground_step(veh: Vehicle, terrain: Terrain, n: Arr, R_d: Arr | None, thrust_
     body.set_state(p1, v1, R, omega)
     body.accel_ned = a
     tilt = math.degrees(math.acos(min(1.0, max(-1.0, float(R[:, 2] @ n1)))))
-    return GroundStep(False, n1, tilt)
+    return GroundStep(False, n1, tilt, tilt_now)

@@ -180,6 +180,7 @@ class World:
         p = body.p_ned + (d - self.cfg.sim.vehicle.gear_height_m) * n
         body.set_state(p, np.zeros(3), R, np.zeros(3))
         self._ground_normal = n
+        self._ground_tilting = False
         self.vehicle.attitude.reset()
 
     # --- clock --------------------------------------------------------------------------------
@@ -235,7 +236,8 @@ class World:
         """Resting on the terrain (drivers.sim.ground): friction, lift-off, tipping over."""
         vc = self.cfg.sim.vehicle
         g = ground_step(self.vehicle, self.terrain, self._ground_normal, self._R_d, self._thrust_cmd_n,
-                        wind, vc.friction_mu, vc.gear_height_m, dt)
+                        wind, vc.friction_mu, vc.gear_height_m, dt, self._ground_tilting)
+        self._ground_tilting = g.tilting
         if g.lifted:
             self._state = _State.FLYING
             return
