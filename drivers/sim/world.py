@@ -24,6 +24,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from drivers.sim.fastmath import quat_to_rot_fast, rot_to_quat_fast
+from drivers.sim.ground import ground_step
 from drivers.sim.render import Renderer, RenderOptions
 from drivers.sim.sensors import (
     AhrsModel,
@@ -146,6 +147,8 @@ class World:
         self._state = _State.LANDED
         self._skip_contact = 0
         self.collision: CollisionRecord | None = None
+        self.touchdowns_s: list[float] = []
+        """times the vehicle came to rest on the terrain from flight (the truth of a contact)"""
         self._contact_r = max(vc.gear_height_m, vc.arm_m) + 0.02
         a = vc.arm_m / math.sqrt(2.0)
         self._contact_pts_frd = np.array([[0.0, 0.0, vc.gear_height_m], [a, a, 0.0], [a, -a, 0.0],
@@ -177,6 +180,7 @@ class World:
         p = body.p_ned + (d - self.cfg.sim.vehicle.gear_height_m) * n
         body.set_state(p, np.zeros(3), R, np.zeros(3))
         self._ground_normal = n
+        self._ground_tilting = False
         self.vehicle.attitude.reset()
 
     # --- clock --------------------------------------------------------------------------------
@@ -218,13 +222,7 @@ class World:
                 veh.step(self._R_d, self._thrust_cmd_n, wind, dt)
                 self._check_contact()
             elif self._state == _State.LANDED:
-                thrust = veh.motors.step(self._thrust_cmd_n if self._R_d is not None else 0.0, dt)
-                veh.attitude.reset()
-                # lift-off once the thrust beats the weight's component along the normal
-                nrm = self._ground_normal
-                if (self._R_d is not None and thrust * float(body.R_ned_frd[:, 2] @ nrm)
-                        > self.hover_thrust_n * float(nrm[2])):
-                    self._state = _State.FLYING
+                self._ground_step(wind, dt)
             else:
                 veh.motors.step(0.0, dt)
             self._bat.integrate(veh.motors.thrust_n if self._R_d is not None else 0.0, dt)
@@ -233,6 +231,28 @@ class World:
                 self._poses.append((body.p_ned.copy(), body.R_ned_frd.copy()))
             if self.tick >= self._next_capture_tick:
                 self._capture()
+
+    def _ground_step(self, wind: Arr, dt: float) -> None:
+        """Resting on the terrain (drivers.sim.ground): friction, lift-off, tipping over."""
+        vc = self.cfg.sim.vehicle
+        g = ground_step(self.vehicle, self.terrain, self._ground_normal, self._R_d, self._thrust_cmd_n,
+                        wind, vc.friction_mu, vc.gear_height_m, dt, self._ground_tilting)
+        self._ground_tilting = g.tilting
+        if g.lifted:
+            self._state = _State.FLYING
+            return
+        self._ground_normal = g.normal_ned
+        if g.tilt_deg >= LAND_MAX_TILT_DEG:
+            self._collide(f"tipped over on the ground: tilt {g.tilt_deg:.0f} deg")
+
+    def _collide(self, reason: str) -> None:
+        body = self.vehicle.body
+        p, v = body.p_ned.copy(), body.v_ned.copy()
+        self.collision = CollisionRecord(self.t_s, p, v, float(np.linalg.norm(v)), reason)
+        log.warning("collision at t = %.3f s: %s", self.t_s, reason)
+        self._state = _State.CRASHED
+        body.set_state(p, np.zeros(3), body.R_ned_frd, np.zeros(3))
+        self.vehicle.motors.thrust_n = 0.0
 
     def _check_contact(self) -> None:
         if self._skip_contact > 0:
@@ -265,17 +285,15 @@ class World:
         if (i == 0 and v_n < LAND_MAX_NORMAL_MPS and v_t < LAND_MAX_TANGENTIAL_MPS
                 and tilt < LAND_MAX_TILT_DEG):
             self._state = _State.LANDED
+            self.touchdowns_s.append(self.t_s)
+            # feet on the facet; the motion along it goes on (friction from the next tick)
+            v_along = v - v_n * n
             self._rest_on_ground(math.atan2(body.R_ned_frd[1, 0], body.R_ned_frd[0, 0]))
+            body.v_ned = v_along
             return
         what = "landing gear" if i == 0 else "rotor arm"
-        reason = (f"{what} hit the terrain at {v_n:.2f} m/s into it, {v_t:.2f} m/s along it, "
-                  f"tilt {tilt:.0f} deg")
-        self.collision = CollisionRecord(self.t_s, p.copy(), v.copy(), float(np.linalg.norm(v)),
-                                         reason)
-        log.warning("collision at t = %.3f s: %s", self.t_s, reason)
-        self._state = _State.CRASHED
-        body.set_state(p, np.zeros(3), body.R_ned_frd, np.zeros(3))
-        self.vehicle.motors.thrust_n = 0.0
+        self._collide(f"{what} hit the terrain at {v_n:.2f} m/s into it, {v_t:.2f} m/s along it, "
+                      f"tilt {tilt:.0f} deg")
 
     # --- camera ---------------------------------------------------------------------------------
 
@@ -357,7 +375,7 @@ class World:
         d = plane.offset_m - float(n[0] * p[0] + n[1] * p[1] + n[2] * p[2])
         landed = self._state == _State.LANDED
         crashed = self._state == _State.CRASHED
-        accel = np.zeros(3) if (landed or crashed) else body.accel_ned.copy()
+        accel = np.zeros(3) if crashed else body.accel_ned.copy()
         f = accel.copy()
         f[2] -= GRAVITY_MPS2
         R = body.R_ned_frd
