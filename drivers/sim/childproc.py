@@ -14,7 +14,10 @@ The child writes one line per message, ``KIND {json}``:
 - ``ERROR {"message"}`` when the simulation died.
 
 It stops on SIGTERM / SIGINT or when its stdin closes, so it never outlives its parent; it runs in
-its own session, so a Ctrl-C at the terminal goes to the parent alone.
+its own session, so a Ctrl-C at the terminal goes to the parent alone. The parent may write
+commands to its stdin, one ``KIND {json}`` line each (:meth:`ChildProcess.send`); the simulator
+serves ``FAULT {"kind": "video" | "telemetry" | "silent", "duration_s"}`` (a fault from now) and
+answers ``FAULTED {"kind", "t_s", "t_mono_s"}`` (its start in world and monotonic time).
 """
 
 from __future__ import annotations
@@ -27,7 +30,7 @@ import subprocess
 import sys
 import threading
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, fields
 from pathlib import Path
 from typing import Any
@@ -86,13 +89,22 @@ class LineOut:
                 self.broken = True
 
 
-def stop_on_stdin_eof(stop: threading.Event) -> None:
-    """The child's side: set ``stop`` when the parent closes our stdin (or dies)."""
+def stop_on_stdin_eof(stop: threading.Event,
+                      on_command: Callable[[str, dict[str, Any]], None] | None = None) -> None:
+    """The child's side: set ``stop`` when the parent closes our stdin (or dies); hand each
+    ``KIND {json}`` line to ``on_command`` (lines that do not parse are logged and skipped)."""
 
     def watch() -> None:
         try:
-            while sys.stdin.read(4096):
-                pass
+            for line in sys.stdin:
+                kind, _, payload = line.strip().partition(" ")
+                if on_command is None or not kind:
+                    continue
+                try:
+                    data = json.loads(payload) if payload else {}
+                    on_command(kind, data if isinstance(data, dict) else {})
+                except (ValueError, TypeError, KeyError) as exc:
+                    log.warning("command %r refused: %s", line.strip()[:200], exc)
         except (OSError, ValueError):
             pass
         stop.set()
@@ -133,6 +145,9 @@ class ChildProcess:
         self._reader: threading.Thread | None = None
         self._stderr_path: Path | None = None
         self._stderr_file: Any = None
+        self.replies: list[tuple[str, dict[str, Any]]] = []
+        """lines other than TRUTH/STATUS/READY/ERROR (answers to :meth:`send`), in order"""
+        self._replied = threading.Condition(self._lock)
 
     def command(self) -> list[str]:
         return [sys.executable, "-m", self.module, *self.args]
@@ -195,6 +210,28 @@ class ChildProcess:
             self._stderr_file = None
         return self.returncode
 
+    def send(self, kind: str, payload: dict[str, Any]) -> None:
+        """One command line to the child's stdin."""
+        proc = self.proc
+        if proc is None or proc.stdin is None or proc.poll() is not None:
+            raise self.error_cls(f"the {self.name} process is not running")
+        with self._lock:
+            proc.stdin.write(f"{kind} {json.dumps(payload)}\n")
+            proc.stdin.flush()
+
+    def wait_reply(self, kind: str, n_before: int, timeout_s: float = 5.0) -> dict[str, Any]:
+        """The first ``kind`` reply after the first ``n_before`` replies."""
+        deadline = time.monotonic() + timeout_s
+        with self._replied:
+            while True:
+                for k, data in self.replies[n_before:]:
+                    if k == kind:
+                        return data
+                left = deadline - time.monotonic()
+                if left <= 0:
+                    raise self.error_cls(f"the {self.name} process did not answer {kind}")
+                self._replied.wait(left)
+
     def __enter__(self) -> ChildProcess:
         self.start()
         return self
@@ -241,6 +278,10 @@ class ChildProcess:
             elif kind == "ERROR":
                 self.errors.append(str(data.get("message")))
                 log.error("%s process: %s", self.name, data.get("message"))
+            elif kind:
+                with self._replied:
+                    self.replies.append((kind, data))
+                    self._replied.notify_all()
 
     def _drain_stderr(self) -> None:
         proc = self.proc

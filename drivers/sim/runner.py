@@ -20,6 +20,8 @@ import time
 from collections.abc import Callable
 from typing import Any
 
+from groundstation.config.sim import LinkFaultKind
+
 log = logging.getLogger(__name__)
 
 FrameSink = Callable[[Any], None]
@@ -90,6 +92,19 @@ class SimRunner:
             self._epoch_s = time.monotonic() - self.world.t_s / self._speed
         self._thread = threading.Thread(target=self._run, name="sim-runner", daemon=True)
         self._thread.start()
+
+    def inject_fault(self, kind: str, duration_s: float) -> float:
+        """A fault from the world's time now: ``video`` (a cut) or a link fault, ``telemetry`` or
+        ``silent`` (:class:`~groundstation.config.sim.LinkFaultKind`); returns its start (world
+        time)."""
+        if not 0.0 < duration_s <= 3600.0:
+            raise ValueError(f"duration_s {duration_s} outside (0, 3600] s")
+        with self.lock:
+            if kind == "video":
+                return float(self.world.cut_video(duration_s))
+            if self.emulator is None:
+                raise ValueError("no autopilot emulator")
+            return float(self.emulator.inject_link_fault(LinkFaultKind(kind), duration_s))
 
     def stop(self) -> None:
         self._stop.set()

@@ -81,7 +81,14 @@ def main(argv: list[str] | None = None) -> int:
 
     signal.signal(signal.SIGTERM, on_signal)
     signal.signal(signal.SIGINT, on_signal)
-    stop_on_stdin_eof(stop)
+    def on_command(kind: str, data: dict[str, Any]) -> None:
+        if kind != "FAULT":
+            raise ValueError(f"unknown command {kind}")
+        t_s = runner.inject_fault(str(data["kind"]), float(data["duration_s"]))
+        epoch = runner.realtime_epoch_s or 0.0
+        out.send("FAULTED", {"kind": data["kind"], "t_s": t_s, "t_mono_s": t_s + epoch})
+
+    stop_on_stdin_eof(stop, on_command)
     code = 0
     try:
         runner.start_realtime()

@@ -51,6 +51,7 @@ from drivers.sim.wind import WindModel
 from groundstation.config import Config, from_dict
 from groundstation.config.root import CONFIG_DIR, read_toml
 from groundstation.config.sections import CameraConfig
+from groundstation.config.sim import DropoutConfig
 from groundstation.core.camera import CameraModel
 from groundstation.core.frames import GRAVITY_MPS2, frame_from_normal_and_heading
 
@@ -95,6 +96,8 @@ class World:
 
     def __init__(self, cfg: Config) -> None:
         self.cfg = cfg
+        self.dropouts: list[DropoutConfig] = list(cfg.sim.camera.dropouts)
+        """the video cuts: the scripted ones and those added by :meth:`cut_video`"""
         sim = cfg.sim
         self.dt_s = 1.0 / sim.physics_rate_hz
         self.tick = 0
@@ -279,9 +282,14 @@ class World:
 
     # --- camera ---------------------------------------------------------------------------------
 
+    def cut_video(self, duration_s: float) -> float:
+        """A video cut from now (a scripted dropout added at run time); returns its start."""
+        self.dropouts.append(DropoutConfig(t_s=float(self.t_s), duration_s=float(duration_s)))
+        return float(self.t_s)
+
     def _dropped(self, t_s: float) -> bool:
         cc = self.cfg.sim.camera
-        if any(d.t_s <= t_s < d.t_s + d.duration_s for d in cc.dropouts):
+        if any(d.t_s <= t_s < d.t_s + d.duration_s for d in self.dropouts):
             return True
         return cc.drop_prob > 0.0 and float(self._rng_cam.random()) < cc.drop_prob
 

@@ -86,6 +86,16 @@ class SimVehicle:
             if isinstance(self.clock, CooperativeClock):
                 self.clock.close()
 
+    def inject_fault(self, kind: str, duration_s: float) -> float:
+        """A fault from now in the simulator: ``video`` (a cut), ``telemetry`` (the streams stop,
+        the heartbeat goes on) or ``silent`` (the radio is out); returns its start on the ground
+        clock (the simulator's own process answers with the monotonic time of its tick)."""
+        if self.child is not None:
+            n = len(self.child.replies)
+            self.child.send("FAULT", {"kind": kind, "duration_s": duration_s})
+            return float(self.child.wait_reply("FAULTED", n)["t_mono_s"])
+        return self.runner.inject_fault(kind, duration_s)
+
     @property
     def mavlink_url(self) -> str:
         return self.link_source if isinstance(self.link_source, str) else "memory"

@@ -263,6 +263,25 @@ class PilotEventConfig:
     value: str = param("", doc="mode name for kind = mode (e.g. ALT_HOLD)")
 
 
+class LinkFaultKind(enum.StrEnum):
+    """What the emulated autopilot's radio does during a scripted link fault."""
+
+    TELEMETRY = "telemetry"
+    """the streamed telemetry (attitude, IMU, position, ...) stops; HEARTBEAT, COMMAND_ACK and
+    parameters still flow (a stalled stream scheduler, a saturated radio)"""
+    SILENT = "silent"
+    """nothing in either direction (the radio is out of range)"""
+
+
+@dataclass(frozen=True)
+class LinkFaultConfig:
+    """A scripted MAVLink fault over [t_s, t_s + duration) of simulated time."""
+
+    kind: LinkFaultKind = param(LinkFaultKind.TELEMETRY, choices=tuple(LinkFaultKind))
+    t_s: float = param(0.0, lo=0.0, unit="s")
+    duration_s: float = param(2.0, lo=0.0, hi=3600.0, unit="s")
+
+
 @dataclass(frozen=True)
 class SimConfig:
     seed: int = param(1, lo=0, doc="seed of every random generator in the simulator")
@@ -275,4 +294,5 @@ class SimConfig:
     wind: WindConfig = param(WindConfig())
     sensors: SensorsConfig = param(SensorsConfig())
     pilot_events: tuple[PilotEventConfig, ...] = param((), doc="scripted pilot actions")
+    link_faults: tuple[LinkFaultConfig, ...] = param((), doc="scripted MAVLink faults")
     autopilot: AutopilotSimConfig = param(AutopilotSimConfig())

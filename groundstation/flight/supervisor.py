@@ -6,9 +6,9 @@ to run (mode changes, arming, take-off). Action results come back through :meth:
 
 Safety rules, in order of precedence:
 1. The RC pilot's mode change always wins: a mode we did not ask for stops commanding at once.
-2. Link lost or telemetry stale: stop commanding / hand over to the fallback mode.
-3. Video or flow lost: hold level at hover thrust up to ``failsafe.hold_s``, then the fallback mode.
-4. Clearance below d_min or the Lyapunov function rising: climb (or abort), then resume.
+2. Link lost, telemetry stale, video stale, bad flow: the failsafe matrix of policy.py, the same in
+   every airborne state it names (take-off by either method, hover, follow, climb, hold, landing).
+3. Clearance below d_min or the Lyapunov function rising (following): climb (or abort), then resume.
 """
 
 from __future__ import annotations
@@ -36,6 +36,7 @@ from groundstation.flight.operator import (
     TakeOff,
     decide,
 )
+from groundstation.flight.policy import FAULTS, Reaction, phase_of, reaction
 from groundstation.flight.records import Setpoints
 from groundstation.flight.requests import Request, RequestResult
 from groundstation.flight.types import (
@@ -69,6 +70,7 @@ class Supervisor:
     _takeoff_height: float = 0.0
     _preflight_bad_since: float | None = None
     _gate_fault: bool = False
+    _alarms: set[FailsafeKind] = field(default_factory=set)
 
     _outbox: list[Action] = field(default_factory=list)
 
@@ -127,15 +129,11 @@ class Supervisor:
                 self.fsm.go(t, FlightState.CONNECTED, "autopilot heartbeat received")
             return CommandMode.NONE
         if not link_up:
-            if s in AIRBORNE or (s is FlightState.ABORTED and not self._land_after_link and not self._pilot):
+            if s in AIRBORNE or (s is FlightState.ABORTED and not (self._land_after_link or self._pilot)):
                 # whatever we last sent may not have arrived: the vehicle's own GUID_TIMEOUT hold
                 # is in charge until the link returns, then LAND
-                self._failsafe(
-                    t,
-                    FailsafeKind.LINK_LOST,
-                    "stop commanding; LAND when the link returns",
-                    f"no heartbeat for {obs.heartbeat_age_s:.1f} s",
-                )
+                self._failsafe(t, FailsafeKind.LINK_LOST, Reaction.STOP.value,
+                               f"no heartbeat for {obs.heartbeat_age_s:.1f} s")
                 self._land_after_link = True
                 self.fsm.go(t, FlightState.ABORTED, "link lost")
             elif s in (FlightState.CONNECTED, FlightState.READY):
@@ -150,13 +148,9 @@ class Supervisor:
         # the pilot's switch always wins
         if self._pilot_override(st, t) and s in AIRBORNE | {FlightState.ARMED}:
             self._pilot = True
-            self._failsafe(
-                t,
-                FailsafeKind.PILOT_OVERRIDE,
-                "stop commanding",
-                f"vehicle switched to {st.mode.value}, expected "
-                f"{self.expected_mode.value if self.expected_mode else '-'}",
-            )
+            self._failsafe(t, FailsafeKind.PILOT_OVERRIDE, "stop commanding",
+                           f"vehicle switched to {st.mode.value}, expected "
+                           f"{self.expected_mode.value if self.expected_mode else '-'}")
             self.expected_mode = None
             self.engaged_at_s = None
             self.fsm.go(t, FlightState.ABORTED, f"pilot took over ({st.mode.value})")
@@ -164,11 +158,8 @@ class Supervisor:
 
         if not st.armed and s in AIRBORNE | {FlightState.ARMED, FlightState.ABORTED}:
             self.engaged_at_s = None
-            self.fsm.go(
-                t,
-                FlightState.DISARMED,
-                "vehicle disarmed" + (" after landing" if s is FlightState.LANDING else ""),
-            )
+            self.fsm.go(t, FlightState.DISARMED,
+                        "vehicle disarmed" + (" after landing" if s is FlightState.LANDING else ""))
             return CommandMode.NONE
 
         if s is FlightState.CONNECTED:
@@ -198,37 +189,24 @@ class Supervisor:
             return CommandMode.NONE
         if s is FlightState.ARMED:
             return CommandMode.NONE
-        if s is FlightState.ABORTED or s is FlightState.LANDING:
+        if s is FlightState.ABORTED:
             return CommandMode.NONE
 
-        # airborne and commanding: failsafes
+        # airborne: the failsafe matrix (policy.py), then each state's own rules
+        found = dict(detect_failsafes(self._safety_inputs(obs), self._limits()))
+        acted = self._apply_matrix(t, s, found)
+        if acted is not None:
+            return acted
+        if s is FlightState.LANDING:
+            return CommandMode.NONE
         if s is FlightState.TAKEOFF:
             return self._takeoff(obs)
-        found = dict(detect_failsafes(self._safety_inputs(obs), self._limits()))
-        if FailsafeKind.TELEMETRY_STALE in found:
-            self._failsafe(
-                t, FailsafeKind.TELEMETRY_STALE, self._fallback_name(), found[FailsafeKind.TELEMETRY_STALE]
-            )
-            self._fallback(t, fs.fallback_mode, "telemetry stale")
-            return CommandMode.NONE
         video = found.get(FailsafeKind.VIDEO_STALE) or found.get(FailsafeKind.FLOW_QUALITY)
         if s is FlightState.FOLLOWING:
-            if video:
-                kind = (
-                    FailsafeKind.VIDEO_STALE
-                    if FailsafeKind.VIDEO_STALE in found
-                    else FailsafeKind.FLOW_QUALITY
-                )
-                self._failsafe(t, kind, f"hold level {fs.hold_s:g} s, then {self._fallback_name()}", video)
-                self.fsm.go(t, FlightState.HOLD, video)
-                return CommandMode.HOLD_LEVEL
-            danger = found.get(FailsafeKind.CLEARANCE_LOW) or found.get(FailsafeKind.LYAPUNOV_RISING)
-            if danger:
-                kind = (
-                    FailsafeKind.CLEARANCE_LOW
-                    if FailsafeKind.CLEARANCE_LOW in found
-                    else FailsafeKind.LYAPUNOV_RISING
-                )
+            kind = next((k for k in (FailsafeKind.CLEARANCE_LOW, FailsafeKind.LYAPUNOV_RISING)
+                         if k in found), None)
+            if kind is not None:
+                danger = found[kind]
                 if fs.clearance_action is ClearanceAction.CLIMB:
                     self._failsafe(t, kind, f"climb at {fs.climb_rate_mps:g} m/s", danger)
                     self.fsm.go(t, FlightState.CLIMB, danger)
@@ -240,20 +218,14 @@ class Supervisor:
             return CommandMode.FOLLOW
         if s is FlightState.HOLD:
             if not video:
-                self.fsm.go(
-                    t,
-                    FlightState.FOLLOWING if self.engaged_at_s is not None else FlightState.HOVER,
-                    "flow back",
-                )
-                return CommandMode.FOLLOW if self.engaged_at_s is not None else CommandMode.HOLD_LEVEL
+                engaged = self.engaged_at_s is not None
+                self.fsm.go(t, FlightState.FOLLOWING if engaged else FlightState.HOVER, "flow back")
+                return CommandMode.FOLLOW if self.engaged_at_s is not None else self._hover_mode()
             if self.fsm.time_in_state(t) >= fs.hold_s:
                 self._fallback(t, fs.fallback_mode, f"video/flow not back after {fs.hold_s:g} s")
                 return CommandMode.NONE
-            return CommandMode.HOLD_LEVEL
+            return self._hold_mode()
         if s is FlightState.CLIMB:
-            if video:
-                self.fsm.go(t, FlightState.HOLD, video)
-                return CommandMode.HOLD_LEVEL
             clear = obs.clearance_m is not None and obs.clearance_m >= 1.5 * fs.d_min_m
             if clear and self.fsm.time_in_state(t) >= 1.0:
                 self._reset_lyapunov(t)
@@ -264,9 +236,38 @@ class Supervisor:
                 return CommandMode.NONE
             return CommandMode.CLIMB
         if s is FlightState.HOVER:
-            # after a GUIDED take-off the vehicle holds itself; otherwise our level hold
-            return CommandMode.NONE if self.expected_mode is FlightMode.GUIDED else CommandMode.HOLD_LEVEL
+            return self._hover_mode()
         return CommandMode.NONE
+
+    def _apply_matrix(self, t: float, s: FlightState, found: dict[FailsafeKind, str]) -> CommandMode | None:
+        """Carry out the matrix's reaction to the first fault that holds (link loss is handled
+        before, with the link's state); None when the state's own rules decide."""
+        phase = phase_of(s, self.cfg.flight.takeoff_method)
+        if phase is None:
+            return None
+        self._alarms &= set(found)  # an alarm is raised again once its fault has cleared
+        for kind in FAULTS[1:]:
+            why = found.get(kind)
+            if why is None:
+                continue
+            r = reaction(phase, kind)
+            if r is Reaction.IGNORE:
+                continue
+            if r is Reaction.ALARM:
+                self._alarm(t, kind, why)
+                continue
+            if r is Reaction.HOLD:
+                if s is FlightState.HOLD:
+                    return None  # the hold's own clock decides (hold_s)
+                self._failsafe(t, kind, f"hold level {self.cfg.failsafe.hold_s:g} s, then "
+                               f"{self._fallback_name()}", why)
+                self.fsm.go(t, FlightState.HOLD, why)
+                return self._hold_mode()
+            mode = FallbackMode.LAND if r is Reaction.LAND else self.cfg.failsafe.fallback_mode
+            self._failsafe(t, kind, mode.value.upper(), why)
+            self._fallback(t, mode, f"{kind.value} in {phase.value}")
+            return CommandMode.NONE
+        return None
 
     # --- results of link actions ------------------------------------------------------------------
 
@@ -291,7 +292,7 @@ class Supervisor:
         h = self._takeoff_height or self.cfg.flight.takeoff_height_m
         if obs.height_m is not None and obs.height_m >= 0.95 * h:
             self.fsm.go(t, FlightState.HOVER, f"reached {obs.height_m:.2f} m")
-            return CommandMode.NONE if self.expected_mode is FlightMode.GUIDED else CommandMode.HOLD_LEVEL
+            return self._hover_mode()
         if self.fsm.time_in_state(t) > self.cfg.flight.takeoff_timeout_s:
             self._fallback(t, FallbackMode.LAND, "take-off timed out")
             return CommandMode.NONE
@@ -300,6 +301,15 @@ class Supervisor:
             if self.cfg.flight.takeoff_method is TakeoffMethod.THRUST_RAMP
             else CommandMode.NONE
         )
+
+    def _hover_mode(self) -> CommandMode:
+        """After a GUIDED take-off the vehicle holds itself; otherwise our level hold."""
+        return CommandMode.NONE if self.expected_mode is FlightMode.GUIDED else CommandMode.HOLD_LEVEL
+
+    def _hold_mode(self) -> CommandMode:
+        """The video failsafe's hold: level at hover thrust (the vehicle's own hold while it is
+        still in GUIDED after its take-off)."""
+        return CommandMode.HOLD_LEVEL if self.engaged_at_s is not None else self._hover_mode()
 
     def _engage(self, t: float, reason: str) -> None:
         self.engaged_at_s = t
@@ -383,6 +393,12 @@ class Supervisor:
         self._gate_fault = True
         self._failsafe(t, FailsafeKind.OUTPUT_GATE, "safe hold sent (level, hover thrust)",
                        "target failed the output gate: " + ", ".join(violations))
+
+    def _alarm(self, t: float, kind: FailsafeKind, reason: str) -> None:
+        """A fault the matrix only reports (no command): one event per episode."""
+        if kind not in self._alarms:
+            self._alarms.add(kind)
+            self._failsafe(t, kind, Reaction.ALARM.value, reason)
 
     def _failsafe(self, t: float, kind: FailsafeKind, action: str, reason: str) -> None:
         self.failsafes.append(FailsafeEvent(t, kind, action, reason))

@@ -24,6 +24,7 @@ from drivers.sim.autopilot.flight import Demand, FlightCore
 from drivers.sim.autopilot.params import ParamTable, SetOutcome
 from drivers.transport import ByteTransport
 from groundstation.config import Config
+from groundstation.config.sim import LinkFaultConfig, LinkFaultKind
 from groundstation.core.frames import quat_to_euler
 
 log = logging.getLogger(__name__)
@@ -65,6 +66,7 @@ class EmulatorBase:
         self._param_queue: list[int] = []
         self._text_id = 0
         self.realtime_clock: Callable[[], float] | None = None
+        self.link_faults: list[LinkFaultConfig] = list(cfg.sim.link_faults)
         """set by the runner in real time: simulated time now, between ticks (TIMESYNC answers)"""
 
     # --- identity and time --------------------------------------------------------------------
@@ -118,8 +120,35 @@ class EmulatorBase:
 
     # --- the loop ---------------------------------------------------------------------------
 
+    def inject_link_fault(self, kind: LinkFaultKind, duration_s: float) -> float:
+        """A link fault from now (added at run time, like a scripted one); returns its start in
+        world time."""
+        t = float(self.world.t_s)
+        self.link_faults.append(LinkFaultConfig(kind=kind, t_s=t, duration_s=float(duration_s)))
+        return t
+
+    def link_fault(self) -> LinkFaultKind | None:
+        """The link fault (``sim.link_faults`` or injected) at the world's time now, if any."""
+        t = float(self.world.t_s)
+        for f in self.link_faults:
+            if f.t_s <= t < f.t_s + f.duration_s:
+                return f.kind
+        return None
+
     def update(self) -> None:
         t = self.time_boot_s
+        fault = self.link_fault()
+        self.ep.muted = fault is LinkFaultKind.SILENT
+        if self.ep.muted:
+            # out of range: what the ground sends is lost, nothing goes out (the endpoint drops
+            # it); the vehicle flies on by itself (its GUID_TIMEOUT, its own failsafes)
+            for _ in self.ep.receive():
+                pass
+            for ev in self.world.pop_pilot_events():
+                self._pilot_event(ev, t)
+            self._control_due(t)
+            self._periodic(t)
+            return
         for m in self.ep.receive():
             try:
                 self._handle(m, t)
@@ -129,21 +158,26 @@ class EmulatorBase:
                 log.debug("emulator dropped %s: %r", m.get_type(), exc)
         for ev in self.world.pop_pilot_events():
             self._pilot_event(ev, t)
+        self._control_due(t)
+        self._periodic(t)
+        if t + 1e-9 >= self._next_hb_s:
+            self._next_hb_s = max(self._next_hb_s + 1.0, t + 0.5)
+            self.send_heartbeat()
+        due = self.ep.due(t)  # consumed in a telemetry fault too: the streams restart on schedule
+        if fault is not LinkFaultKind.TELEMETRY:
+            for mid in due:
+                builder = telemetry.BUILDERS.get(mid)
+                msg = builder(self) if builder is not None else None
+                if msg is not None:
+                    self.ep.send(msg)
+        self._send_params()
+
+    def _control_due(self, t: float) -> None:
         if t + 1e-9 >= self._next_ctrl_s:
             dt = self._ctrl_dt if self._last_ctrl_s is None else max(t - self._last_ctrl_s, 1e-4)
             self._last_ctrl_s = t
             self._next_ctrl_s = max(self._next_ctrl_s + self._ctrl_dt, t + 0.5 * self._ctrl_dt)
             self._control(t, dt)
-        self._periodic(t)
-        if t + 1e-9 >= self._next_hb_s:
-            self._next_hb_s = max(self._next_hb_s + 1.0, t + 0.5)
-            self.send_heartbeat()
-        for mid in self.ep.due(t):
-            builder = telemetry.BUILDERS.get(mid)
-            msg = builder(self) if builder is not None else None
-            if msg is not None:
-                self.ep.send(msg)
-        self._send_params()
 
     def _control(self, t: float, dt: float) -> None:
         demand = self._demand(t)

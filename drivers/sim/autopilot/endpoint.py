@@ -41,6 +41,8 @@ class Endpoint:
         self.gcs_heartbeat_s: float | None = None
         """vehicle time of the last HEARTBEAT from a ground station (MAV_TYPE_GCS)"""
         self.gcs_sysids: set[int] = set()
+        self.muted = False
+        """a scripted radio outage (sim.link_faults "silent"): everything sent is lost"""
 
     @property
     def system_id(self) -> int:
@@ -80,7 +82,11 @@ class Endpoint:
         return self.codec.signing
 
     def send(self, msg: MAVLinkMessage) -> None:
-        self.transport.write(self.codec.pack(msg))
+        data = self.codec.pack(msg)  # packed all the same: the sequence numbers show the gap
+        if self.muted:
+            self.counters["muted"] = self.counters.get("muted", 0) + 1
+            return
+        self.transport.write(data)
 
     @property
     def mav(self) -> Any:
