@@ -83,11 +83,14 @@ class Collector:
             if self.flight_done or len(self.reps) >= self.want:
                 return
             if app.fsm.state is FlightState.FOLLOWING and app.fsm.time_in_state(now) >= FOLLOW_BEFORE_FAULT_S:
+                if self.kind == "video" and not tap.targets(now - 0.2):
+                    return  # following, and commanding
                 t_fault = sim.inject_fault(self.kind, DURATION_S[self.kind])  # type: ignore[attr-defined]
                 self.pending = (Rep(t_fault), len(app.supervisor.failsafes))
             return
         rep, n0 = self.pending
-        fs = next((f for f in app.supervisor.failsafes[n0:] if f.kind in KINDS[self.kind]), None)
+        fs = next((f for f in app.supervisor.failsafes[n0:] if f.kind in KINDS[self.kind] and not f.alarm),
+                  None)
         if fs is None:
             if now - rep.t_fault > 10.0:
                 rep.note = "no failsafe within 10 s"
@@ -138,6 +141,7 @@ def run_kind(kind: str, n: int, max_flights: int) -> tuple[Config, list[Rep]]:
         tap = WireTap(run.app.link)
         plan = run.plan
         assert plan is not None
+        plan.ride_out_failsafes = kind == "video"  # the follow resumes after each cut
 
         def on_tick(app: FlightApp, sim: object = sim, tap: WireTap = tap, plan: Plan = plan) -> None:
             col.on_tick(app, sim, tap)
@@ -153,7 +157,10 @@ def run_kind(kind: str, n: int, max_flights: int) -> tuple[Config, list[Rep]]:
             col.pending[0].note = "flight ended before the reaction"
             col.reps.append(col.pending[0])
             col.pending = None
-        print(f"  {kind}: flight {flights}, {len(col.reps)}/{n} repetitions", flush=True)
+        app = run.app
+        why = "; ".join(f"{f.kind.value}" for f in app.supervisor.failsafes[:4])
+        print(f"  {kind}: flight {flights}, {len(col.reps)}/{n} repetitions; "
+              f"{' '.join(tr.new.value for tr in app.fsm.transitions[3:])}; failsafes: {why}", flush=True)
     return cfg, col.reps
 
 

@@ -91,6 +91,9 @@ def main(argv: list[str] | None = None) -> int:
     stop_on_stdin_eof(stop, on_command)
     code = 0
     try:
+        c = cfg.control
+        top = 3.0 * max(cfg.flight.takeoff_height_m, abs(c.v_star_mps) / max(c.omega_star, 1e-6))
+        log.info("texture levels to %.1f m built in %.2f s", top, world.warm_textures(top))
         runner.start_realtime()
         out.send("READY", {"mavlink_url": transport.url, "ground_url": ground, "mjpeg_url": mjpeg.url,
                            "hover_throttle": float(world.hover_throttle),

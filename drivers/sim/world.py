@@ -17,6 +17,8 @@ from __future__ import annotations
 
 import logging
 import math
+import threading
+import time
 from collections import deque
 from pathlib import Path
 
@@ -281,6 +283,24 @@ class World:
         self.vehicle.motors.thrust_n = 0.0
 
     # --- camera ---------------------------------------------------------------------------------
+
+    def warm_textures(self, max_height_m: float) -> float:
+        """Build the texture levels the camera needs from the ground to ``max_height_m`` above the
+        start now, before a real-time run: built on the way up, each costs the stepping thread
+        hundreds of ms under load (a 1 s stall of the telemetry and video at take-off). Renders on
+        its own generator, so the run is unchanged; returns the time it took (s)."""
+        t0 = time.perf_counter()
+        body = self.vehicle.body  # the truth, not a sensor (their noise would change the run)
+        p0, R_ned_frd = np.array(body.p_ned, dtype=float), np.array(body.R_ned_frd, dtype=float)
+        rng = np.random.default_rng(0)
+        g = self.cfg.sim.vehicle.gear_height_m
+        for h in np.geomspace(max(g, 0.02), max(max_height_m, 2.0 * g), 12):
+            p = np.array([p0[0], p0[1], p0[2] - (h - g)])
+            self.renderer.render(p, R_ned_frd, rng)
+        for th in threading.enumerate():
+            if th.name == "texture-prefetch":
+                th.join(timeout=30.0)
+        return time.perf_counter() - t0
 
     def cut_video(self, duration_s: float) -> float:
         """A video cut from now (a scripted dropout added at run time); returns its start."""

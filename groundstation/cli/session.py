@@ -92,7 +92,8 @@ class FlightRun:
         if self.plan is None:
             return
         sup = app.supervisor
-        last = sup.failsafes[-1].kind.value if sup.failsafes else ""
+        acted = [f for f in sup.failsafes if not f.alarm]  # an alarm does not end the plan
+        last = acted[-1].kind.value if acted else ""
         if self._armed_at is None and app.fsm.state is FlightState.ARMED:
             self._armed_at = len(app.fsm.transitions)
         disarmed = self._armed_at is not None and any(
@@ -101,7 +102,7 @@ class FlightRun:
         req = self.plan.step(
             app.clock.now(),
             app.fsm.state,
-            len(sup.failsafes),
+            len(acted),
             app.pipeline.telemetry.distance_since_engage_m,
             last,
             disarmed,

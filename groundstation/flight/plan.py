@@ -30,6 +30,9 @@ class Plan:
     ready_timeout_s: float = 60.0
     step_name: PlanStep = PlanStep.WAIT_READY
     exit_reason: ExitReason | None = None
+    ride_out_failsafes: bool = False
+    """a benchmark's plan: a failsafe that resolves itself (HOLD, then back) does not end the flight
+    (one that stops it, ABORTED or a landing, still does)"""
     detail: str = ""
     _t0: float | None = None
     _t_step: float = 0.0
@@ -57,7 +60,7 @@ class Plan:
             self._failsafe_seen = n_failsafes
         if self.step_name is PlanStep.DONE:
             return None
-        if n_failsafes > self._failsafe_seen and self.exit_reason is None:
+        if n_failsafes > self._failsafe_seen and self.exit_reason is None and not self.ride_out_failsafes:
             kind = ExitReason.PILOT_OVERRIDE if "pilot" in last_failsafe else (
                 ExitReason.LINK_LOST if "link" in last_failsafe else ExitReason.FAILSAFE)
             self.finish(kind, last_failsafe)

@@ -13,9 +13,10 @@ Why the cells are what they are:
   2 s), so its fallback mode is usually on its way already.
 - Telemetry stale (no attitude/IMU): our controller flies blind, so the fallback mode at once. In
   TAKEOFF we are low and climbing: LAND (the ramp stops). While LANDING: an alarm only.
-- Video stale (no frames at all) in TAKEOFF: the flight cannot go on once up, and we are still low:
-  LAND. The take-off itself does not use the flow, so bad flow there (the camera a few cm above the
-  ground) is an alarm only.
+- Video stale or bad flow in TAKEOFF: the take-off does not use the video (the vehicle's GUIDED
+  climb, or the ramp on the measured velocity), so an alarm only; the check acts from HOVER on, a
+  metre up, where a video still missing is a HOLD and then the fallback mode. (Aborting the take-off
+  on it landed real-time flights on a loaded machine after a 0.35 s stall of the video stream.)
 - Video stale or bad flow when up (HOVER, FOLLOWING, CLIMB): hold level (HOLD, at most
   ``failsafe.hold_s``), back where we were when the flow returns, else the fallback mode. While
   LANDING the video plays no part: ignored.
@@ -64,8 +65,8 @@ FAULTS: tuple[FailsafeKind, ...] = (
 _L, _T, _V, _F = FAULTS
 _R = Reaction
 MATRIX: Mapping[Phase, Mapping[FailsafeKind, Reaction]] = MappingProxyType({
-    Phase.TAKEOFF_GUIDED: {_L: _R.STOP, _T: _R.LAND, _V: _R.LAND, _F: _R.ALARM},
-    Phase.TAKEOFF_RAMP: {_L: _R.STOP, _T: _R.LAND, _V: _R.LAND, _F: _R.ALARM},
+    Phase.TAKEOFF_GUIDED: {_L: _R.STOP, _T: _R.LAND, _V: _R.ALARM, _F: _R.ALARM},
+    Phase.TAKEOFF_RAMP: {_L: _R.STOP, _T: _R.LAND, _V: _R.ALARM, _F: _R.ALARM},
     Phase.HOVER: {_L: _R.STOP, _T: _R.FALLBACK, _V: _R.HOLD, _F: _R.HOLD},
     Phase.FOLLOWING: {_L: _R.STOP, _T: _R.FALLBACK, _V: _R.HOLD, _F: _R.HOLD},
     Phase.CLIMB: {_L: _R.STOP, _T: _R.FALLBACK, _V: _R.HOLD, _F: _R.HOLD},

@@ -329,10 +329,13 @@ class Supervisor:
         excess = None
         if self.fsm.state is FlightState.FOLLOWING and self.lyap is not None and obs.lyapunov is not None:
             _, excess = self.lyap.update(obs.t_s, obs.lyapunov)
+        flow_age = obs.valid_flow_age_s
+        if self.fsm.state is FlightState.HOVER:  # the take-off's flow (camera near the ground) is no
+            flow_age = min(flow_age, self.fsm.time_in_state(obs.t_s))  # test: counted from HOVER on
         return SafetyInputs(
             obs.t_s,
             obs.frame_age_s,
-            obs.valid_flow_age_s,
+            flow_age,
             obs.telemetry_age_s,
             obs.heartbeat_age_s,
             obs.clearance_m if self.fsm.state is FlightState.FOLLOWING else None,
@@ -398,7 +401,7 @@ class Supervisor:
         """A fault the matrix only reports (no command): one event per episode."""
         if kind not in self._alarms:
             self._alarms.add(kind)
-            self._failsafe(t, kind, Reaction.ALARM.value, reason)
+            self.failsafes.append(FailsafeEvent(t, kind, Reaction.ALARM.value, reason, alarm=True))
 
     def _failsafe(self, t: float, kind: FailsafeKind, action: str, reason: str) -> None:
         self.failsafes.append(FailsafeEvent(t, kind, action, reason))

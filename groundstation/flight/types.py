@@ -61,6 +61,8 @@ class FailsafeEvent:
     kind: FailsafeKind
     action: str
     reason: str
+    alarm: bool = False
+    """reported only, nothing done (the failsafe matrix's alarm): a scripted plan goes on"""
 
 
 @dataclass

@@ -53,8 +53,8 @@ CASES = [
     Case("takeoff-ramp-telemetry", ("flight.takeoff_method=thrust_ramp",),
          (Inject(FlightState.TAKEOFF, 0.6, "telemetry", 30.0),), FailsafeKind.TELEMETRY_STALE,
          Reaction.LAND),
-    Case("takeoff-guided-video", (), (Inject(FlightState.TAKEOFF, 0.6, "video", 3.0),),
-         FailsafeKind.VIDEO_STALE, Reaction.LAND),
+    Case("takeoff-guided-video", (), (Inject(FlightState.TAKEOFF, 0.6, "video", 1.0),),
+         FailsafeKind.VIDEO_STALE, Reaction.ALARM),
     # the radio out: the telemetry failsafe's LAND first (0.5 s), then the link's (2 s)
     Case("hover-ramp-link", ("flight.takeoff_method=thrust_ramp", "flight.settle_s=4"),
          (Inject(FlightState.HOVER, 0.5, "silent", 2.5),), FailsafeKind.LINK_LOST, Reaction.STOP,
@@ -148,6 +148,9 @@ def test_fault_in_each_state_gets_the_matrix_reaction_on_the_wire(case):
         # the video does not come back within hold_s: the fallback mode after the hold
         assert land is not None and land.t_s - fs.t_s == pytest.approx(cfg.hold_s, abs=0.15)
     else:
+        # nothing changes: no mode request, no target (the landing and the GUIDED climb are the
+        # autopilot's), the state goes on
         assert case.reaction is Reaction.ALARM and fs.action == Reaction.ALARM.value
-        assert land is None and not after and app.fsm.state in (FlightState.LANDING, FlightState.DISARMED)
+        assert land is None and not after and app.fsm.state is not FlightState.ABORTED
+        assert [f.kind for f in app.supervisor.failsafes].count(case.expect) == 1
     assert not [f for f in app.supervisor.failsafes if f.kind is FailsafeKind.OUTPUT_GATE]

@@ -50,6 +50,9 @@ def _fly_to(phase: Phase):
     t += DT
     sup.step(obs(veh, t, **keep))
     assert fsm.state is FlightState.HOVER
+    for _ in range(10):  # past the flow check's grace at the start of HOVER
+        t += DT
+        sup.step(obs(veh, t, **keep))
     if phase is Phase.HOVER:
         return cfg, fsm, veh, sup, t + DT, keep
     if phase is Phase.LANDING:
@@ -104,7 +107,7 @@ def test_every_cell_of_the_matrix(phase, kind):
         assert not new and fsm.state is state0 and not modes
         return
     if r is Reaction.ALARM:
-        assert [f.kind for f in new] == [kind] and new[0].action == Reaction.ALARM.value
+        assert [f.kind for f in new] == [kind] and new[0].action == Reaction.ALARM.value and new[0].alarm
         # nothing changes: the ramp goes on, the landing is the autopilot's
         assert fsm.state is state0 and not modes
         assert mode is (CommandMode.RAMP if phase is Phase.TAKEOFF_RAMP else CommandMode.NONE)
@@ -164,6 +167,20 @@ def test_ramp_stops_at_once_on_stale_telemetry():
     assert veh.mode is FlightMode.LAND and fsm.state is FlightState.LANDING
     # and the ramp is never commanded again while the vehicle lands
     assert all(sup.step(obs(veh, t + k * DT, **stale)) is CommandMode.NONE for k in range(2, 30))
+
+
+def test_hover_counts_the_flow_from_its_start():
+    """The take-off's flow (the camera a few cm above the ground) is not required: at HOVER the
+    flow check starts afresh, and acts once the flow stays bad video_stale_s into HOVER."""
+    cfg, fsm, veh, sup, t, keep = _fly_to(Phase.TAKEOFF_GUIDED)
+    stale = cfg.failsafe.video_stale_s
+    bad = {"height_m": 1.0, "valid_flow_age_s": 5.0}
+    sup.step(obs(veh, t, **bad))
+    assert fsm.state is FlightState.HOVER
+    assert sup.step(obs(veh, t + 0.5 * stale, **bad)) is CommandMode.NONE
+    assert fsm.state is FlightState.HOVER
+    sup.step(obs(veh, t + stale + 0.01, **bad))
+    assert fsm.state is FlightState.HOLD and sup.failsafes[-1].kind is FailsafeKind.FLOW_QUALITY
 
 
 def test_alarm_is_raised_again_after_its_fault_cleared():
