@@ -30,6 +30,7 @@ from __future__ import annotations
 
 import argparse
 import logging
+import os
 import sys
 import time
 from dataclasses import dataclass, field
@@ -123,25 +124,39 @@ class Collector:
             self.flight_done = True
 
 
-def config_for(kind: str) -> Config:
-    over = ["sim.camera.dropouts=[]", "flight.settle_s=0.5", "flight.follow_time_s=600"]
-    if kind == "video":
-        over.append("failsafe.hold_s=2.0")
+#: the thresholds of the faults not measured, raised (``--tolerant``) so that a stall of the machine
+#: (the simulator or the loop starved for 0.5-2 s on a loaded 2-core machine) does not end the flight
+#: before the fault; the measured fault keeps its default threshold
+TOLERANT = {
+    "video": ["failsafe.telemetry_stale_s=2.0", "failsafe.link_lost_s=5.0"],
+    "telemetry": ["failsafe.link_lost_s=5.0"],
+    "silent": ["failsafe.telemetry_stale_s=3.0"],
+}
+
+
+def config_for(kind: str, tolerant: bool = False) -> Config:
+    over = ["sim.camera.dropouts=[]", "flight.settle_s=0.5", "flight.follow_time_s=600",
+            "failsafe.hold_s=2.0"]  # a video HOLD (the cut, or a stall) ends back in the follow
+    if tolerant:
+        over += TOLERANT[kind]
     return load_scenario("flat", over)
 
 
-def run_kind(kind: str, n: int, max_flights: int) -> tuple[Config, list[Rep]]:
+def run_kind(kind: str, n: int, max_flights: int, budget_s: float,
+             tolerant: bool) -> tuple[Config, list[Rep]]:
     col = Collector(kind, n)
-    cfg = config_for(kind)
+    cfg = config_for(kind, tolerant)
     flights = 0
-    while len(col.reps) < n and flights < max_flights:
+    t_end = time.monotonic() + budget_s
+    while len(col.reps) < n and flights < max_flights and time.monotonic() < t_end:
         flights += 1
         col.flight_done = False
+        n_before = len(col.reps)
         run, sim = start_sim_flight(cfg, lockstep=False)
         tap = WireTap(run.app.link)
         plan = run.plan
         assert plan is not None
-        plan.ride_out_failsafes = kind == "video"  # the follow resumes after each cut
+        plan.ride_out_failsafes = True  # the follow resumes after a HOLD (each cut, a stall)
 
         def on_tick(app: FlightApp, sim: object = sim, tap: WireTap = tap, plan: Plan = plan) -> None:
             col.on_tick(app, sim, tap)
@@ -150,7 +165,8 @@ def run_kind(kind: str, n: int, max_flights: int) -> tuple[Config, list[Rep]]:
 
         run.on_tick = on_tick
         try:
-            run.run_realtime(120.0 if kind != "video" else 60.0 + 6.0 * n)
+            run.run_realtime(min(120.0 if kind != "video" else 60.0 + 6.0 * n,
+                                 max(t_end - time.monotonic(), 30.0)))
         finally:
             close_run(run, sim)
         if col.pending is not None:
@@ -158,6 +174,8 @@ def run_kind(kind: str, n: int, max_flights: int) -> tuple[Config, list[Rep]]:
             col.reps.append(col.pending[0])
             col.pending = None
         app = run.app
+        for r in col.reps[n_before:]:
+            print(f"    fault -> wire {r.wire_s}, -> failsafe {r.detect_s} {r.note}", flush=True)
         why = "; ".join(f"{f.kind.value}" for f in app.supervisor.failsafes[:4])
         print(f"  {kind}: flight {flights}, {len(col.reps)}/{n} repetitions; "
               f"{' '.join(tr.new.value for tr in app.fsm.transitions[3:])}; failsafes: {why}", flush=True)
@@ -200,15 +218,21 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--reps", type=int, default=20, help="repetitions per kind")
     ap.add_argument("--kinds", default="video,telemetry,silent")
     ap.add_argument("--max-flights", type=int, default=40, help="per kind")
+    ap.add_argument("--tolerant", action="store_true",
+                    help="raise the thresholds of the faults not measured (TOLERANT): a loaded machine")
+    ap.add_argument("--budget-s", type=float, default=200.0, help="per kind (flights started before it ends)")
     args = ap.parse_args(argv)
     logging.basicConfig(level=logging.ERROR)
     t0 = time.monotonic()
+    print(f"load average at the start: {' '.join(f'{x:.1f}' for x in os.getloadavg())} "
+          f"({os.cpu_count()} cores){'; tolerant thresholds' if args.tolerant else ''}", flush=True)
     results = {}
     for kind in args.kinds.split(","):
         if kind not in KINDS:
             ap.error(f"unknown kind {kind}; one of {', '.join(KINDS)}")
-        results[kind] = run_kind(kind, args.reps, args.max_flights)
+        results[kind] = run_kind(kind, args.reps, args.max_flights, args.budget_s, args.tolerant)
     ok = all([report(k, cfg, reps) for k, (cfg, reps) in results.items()])
+    print(f"load average at the end: {' '.join(f'{x:.1f}' for x in os.getloadavg())}")
     print(f"\ntotal {time.monotonic() - t0:.0f} s")
     return 0 if ok else 1
 
