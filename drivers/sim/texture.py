@@ -47,7 +47,9 @@ class TextureSpec:
     mean: float = 128.0
     wavelength_texels: float = 5.0
     """peak wavelength of an octave's band, texels"""
-    cache_levels: int = 6
+    cache_levels: int = 10
+    """levels kept (each about 12 MB at the defaults, bare and padded): enough for a flight from the
+    ground to a few metres, all built before a real-time run (World.warm_textures)"""
 
     def __post_init__(self) -> None:
         if self.tile_px < 16 or self.tile_px & (self.tile_px - 1):

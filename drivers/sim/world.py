@@ -294,7 +294,7 @@ class World:
         p0, R_ned_frd = np.array(body.p_ned, dtype=float), np.array(body.R_ned_frd, dtype=float)
         rng = np.random.default_rng(0)
         g = self.cfg.sim.vehicle.gear_height_m
-        for h in np.geomspace(max(g, 0.02), max(max_height_m, 2.0 * g), 12):
+        for h in np.geomspace(max(max_height_m, 2.0 * g), max(g, 0.02), 12):  # the lowest kept last
             p = np.array([p0[0], p0[1], p0[2] - (h - g)])
             self.renderer.render(p, R_ned_frd, rng)
         for th in threading.enumerate():

@@ -204,7 +204,7 @@ class FlightApp:
         while not self._stop.is_set():
             frame: VideoFrame | None
             try:
-                frame = self.video.wait(self._last_seq, period)
+                frame = self.video.wait(self._last_seq, self._wait_s(period))
                 video_lost = False
             except VideoLost as exc:  # the loop goes on: the video failsafe acts on the stale video
                 if not video_lost:
@@ -217,6 +217,16 @@ class FlightApp:
             except Exception:
                 log.exception("flight loop iteration failed")  # never die mid-flight
                 time.sleep(0.01)
+
+    def _wait_s(self, period: float) -> float:
+        """How long the loop may wait for a frame: one command period at most, and not past the
+        moment the video, flow or telemetry age crosses its failsafe threshold, so that the
+        failsafe acts then and not up to a period later (bench_reaction.py)."""
+        fs = self.cfg.failsafe
+        now = self.clock.now()
+        due = (self.last_frame_recv_s + fs.video_stale_s, self.last_valid_flow_recv_s + fs.video_stale_s,
+               self.pipeline.telemetry.last_attitude_recv_s + fs.telemetry_stale_s)
+        return min([period, *(d - now + 1e-3 for d in due if d > now)])
 
     def tick(self, frame: VideoFrame | None = None) -> None:
         """One iteration; ``frame`` is the newest video frame or None."""
