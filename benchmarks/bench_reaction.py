@@ -77,7 +77,8 @@ class Collector:
     pending: tuple[Rep, int] | None = None
     flight_done: bool = False
 
-    def on_tick(self, app: FlightApp, sim: object, tap: WireTap) -> None:
+    def on_tick(self, app: FlightApp, sim: object, tap: WireTap, final: bool = False) -> None:
+        """``final``: the flight has ended; settle the pending repetition with what was seen."""
         tap.drain()
         now = app.clock.now()
         if self.pending is None:
@@ -109,7 +110,7 @@ class Collector:
                 return
             rep.wire_s = land.t_s - rep.t_fault
         else:
-            if now < fs.t_s + 0.5:  # watch that nothing more is commanded
+            if now < fs.t_s + 0.5 and not final:  # watch that nothing more is commanded
                 return
             rep.wire_s = rep.detect_s
             land = tap.first_mode_request(FlightMode.LAND, rep.t_fault)
@@ -170,6 +171,8 @@ def run_kind(kind: str, n: int, max_flights: int, budget_s: float,
         finally:
             close_run(run, sim)
         if col.pending is not None:
+            col.on_tick(run.app, sim, tap, final=True)
+        if col.pending is not None:
             col.pending[0].note = "flight ended before the reaction"
             col.reps.append(col.pending[0])
             col.pending = None
@@ -206,9 +209,11 @@ def report(kind: str, cfg: Config, reps: list[Rep]) -> bool:
     print(f"  fault -> failsafe event  median {pct(det, 50):.3f} s  p99 {pct(det, 99):.3f} s")
     if kind == "silent":
         extra = [r.extra_s for r in reps if r.extra_s is not None]
-        print(f"  fault -> LAND (stale telemetry first)  median {pct(extra, 50):.3f} s  p99 "
-              f"{pct(extra, 99):.3f} s; targets after the link-loss failsafe: "
-              f"{sum(r.targets_after for r in reps)}")
+        if extra:
+            print(f"  fault -> LAND (stale telemetry first)  median {pct(extra, 50):.3f} s  p99 "
+                  f"{pct(extra, 99):.3f} s")
+        n_after = sum(r.targets_after for r in reps)
+        print(f"  attitude targets written after the link-loss failsafe: {n_after}")
     print(f"  target {target}: {'PASS' if ok else 'FAIL'}")
     return ok
 
