@@ -17,6 +17,8 @@ from __future__ import annotations
 
 import logging
 import math
+import threading
+import time
 from collections import deque
 from pathlib import Path
 
@@ -52,6 +54,7 @@ from drivers.sim.wind import WindModel
 from groundstation.config import Config, from_dict
 from groundstation.config.root import CONFIG_DIR, read_toml
 from groundstation.config.sections import CameraConfig
+from groundstation.config.sim import DropoutConfig
 from groundstation.core.camera import CameraModel
 from groundstation.core.frames import GRAVITY_MPS2, frame_from_normal_and_heading
 
@@ -96,6 +99,8 @@ class World:
 
     def __init__(self, cfg: Config) -> None:
         self.cfg = cfg
+        self.dropouts: list[DropoutConfig] = list(cfg.sim.camera.dropouts)
+        """the video cuts: the scripted ones and those added by :meth:`cut_video`"""
         sim = cfg.sim
         self.dt_s = 1.0 / sim.physics_rate_hz
         self.tick = 0
@@ -297,9 +302,32 @@ class World:
 
     # --- camera ---------------------------------------------------------------------------------
 
+    def warm_textures(self, max_height_m: float) -> float:
+        """Build the texture levels the camera needs from the ground to ``max_height_m`` above the
+        start now, before a real-time run: built on the way up, each costs the stepping thread
+        hundreds of ms under load (a 1 s stall of the telemetry and video at take-off). Renders on
+        its own generator, so the run is unchanged; returns the time it took (s)."""
+        t0 = time.perf_counter()
+        body = self.vehicle.body  # the truth, not a sensor (their noise would change the run)
+        p0, R_ned_frd = np.array(body.p_ned, dtype=float), np.array(body.R_ned_frd, dtype=float)
+        rng = np.random.default_rng(0)
+        g = self.cfg.sim.vehicle.gear_height_m
+        for h in np.geomspace(max(max_height_m, 2.0 * g), max(g, 0.02), 12):  # the lowest kept last
+            p = np.array([p0[0], p0[1], p0[2] - (h - g)])
+            self.renderer.render(p, R_ned_frd, rng)
+        for th in threading.enumerate():
+            if th.name == "texture-prefetch":
+                th.join(timeout=30.0)
+        return time.perf_counter() - t0
+
+    def cut_video(self, duration_s: float) -> float:
+        """A video cut from now (a scripted dropout added at run time); returns its start."""
+        self.dropouts.append(DropoutConfig(t_s=float(self.t_s), duration_s=float(duration_s)))
+        return float(self.t_s)
+
     def _dropped(self, t_s: float) -> bool:
         cc = self.cfg.sim.camera
-        if any(d.t_s <= t_s < d.t_s + d.duration_s for d in cc.dropouts):
+        if any(d.t_s <= t_s < d.t_s + d.duration_s for d in self.dropouts):
             return True
         return cc.drop_prob > 0.0 and float(self._rng_cam.random()) < cc.drop_prob
 
