@@ -14,7 +14,12 @@ Two sources, best first:
 
 Every stamped message goes through :meth:`ClockSync.stamp`: its vehicle time must not go backwards
 per stream. A small step back is an out-of-order sample (dropped, counted); a step back of more
-than ``reboot_backjump_s`` is a vehicle reboot: all estimates restart and ``reboots`` counts it.
+than ``reboot_backjump_s`` is a vehicle reboot once the next sample agrees with it (its vehicle
+time advanced, as the ground's, since the first): then all estimates restart and ``reboots``
+counts it. A lone sample far back, or one that would be more than ``reboot_backjump_s`` in the
+ground's future, is dropped and counted (``false_jumps``): one corrupted or forged frame with a
+valid checksum must not pass for a reboot (it did, 311 times for 1112 such frames in the
+fault-injection campaign, each restarting the clock sync and re-requesting every stream).
 Pure logic, no clock reads: the caller passes every time.
 """
 
@@ -42,12 +47,15 @@ class ClockSync:
         self._passive_min: float | None = None
         self._last_t: dict[str, float] = {}
         self._pending: dict[int, float] = {}
+        self._reboot_candidate: tuple[float, float] | None = None
+        """(vehicle time, ground receive time) of a sample far back, waiting for a second one"""
         self._offset: float | None = None
         self._rtt: float | None = None
         self.reboots = 0
         self.out_of_order = 0
         self.future_clamped = 0
         self.stale_replies = 0
+        self.false_jumps = 0
 
     # --- TIMESYNC -----------------------------------------------------------------------------
 
@@ -95,12 +103,18 @@ class ClockSync:
         ``t_recv_s``; None when it must be dropped (out of order). May register a reboot."""
         last = self._last_t.get(stream)
         if last is not None and t_vehicle_s < last:
-            if last - t_vehicle_s > self._backjump:
-                self._restart()
-                self.reboots += 1
-            else:
+            if last - t_vehicle_s <= self._backjump:
                 self.out_of_order += 1
                 return None
+            if not self._confirms_reboot(t_vehicle_s, t_recv_s):
+                return None
+            self._restart()
+            self.reboots += 1
+        elif self._in_future(t_vehicle_s, t_recv_s):
+            self.false_jumps += 1
+            return None
+        else:
+            self._reboot_candidate = None  # a sample on the old clock: the lone one was not a reboot
         self._last_t[stream] = t_vehicle_s
         lag = t_recv_s - t_vehicle_s
         self._passive.append(lag)
@@ -114,7 +128,28 @@ class ClockSync:
             t_meas = t_recv_s
         return t_meas
 
+    def _confirms_reboot(self, t_vehicle_s: float, t_recv_s: float) -> bool:
+        """True when this far-back sample and the one just before it (no sample on the old clock
+        in between) tell the same new vehicle clock, which has advanced since (two copies of one
+        bad time do not make a reboot); else it becomes the candidate and is dropped."""
+        cand = self._reboot_candidate
+        if cand is not None:
+            dv, dg = t_vehicle_s - cand[0], t_recv_s - cand[1]
+            if 0.0 < dv <= dg + self._backjump and dg <= 2.0 * self._backjump + 1.0:
+                self._reboot_candidate = None
+                return True
+        self._reboot_candidate = (t_vehicle_s, t_recv_s)
+        self.false_jumps += 1
+        return False
+
+    def _in_future(self, t_vehicle_s: float, t_recv_s: float) -> bool:
+        """A vehicle time that would put the sample well after its own arrival."""
+        if self._offset is None and self._passive_min is None:
+            return False
+        return t_vehicle_s + self.offset_s() > t_recv_s + self._backjump
+
     def _restart(self) -> None:
+        self._reboot_candidate = None
         self._samples.clear()
         self._passive.clear()
         self._passive_min = None

@@ -155,9 +155,7 @@ class MavCodec:
                 log.debug("MAVLink parser error %r; buffer dropped", exc)
                 self.bad_frames += 1
                 self.bad_bytes += len(data)
-                self._mav.buf = bytearray()
-                self._mav.buf_index = 0
-                self._mav.expected_length = mavlink.HEADER_LEN_V1 + 2
+                self._reset_parser()
                 return out
             for m in msgs or ():
                 mid = m.get_msgId()
@@ -178,6 +176,26 @@ class MavCodec:
                         self.signed_accepted += 1
                     out.append(m)
         return out
+
+    def decode_datagram(self, data: bytes) -> list[MAVLinkMessage]:
+        """:meth:`decode` for one whole datagram (UDP): a frame never spans datagrams, so what a
+        datagram leaves incomplete (a truncated frame) is dropped and counted, not joined to the
+        next datagram, whose frames it would swallow (a cut frame followed by the vehicle's
+        HEARTBEAT cost the heartbeat), nor to a datagram from another sender."""
+        out = self.decode(data)
+        with self._lock:
+            left = len(self._mav.buf) - self._mav.buf_index
+            if left > 0:
+                self.bad_frames += 1
+                self.bad_bytes += left
+                self._reset_parser()
+        return out
+
+    def _reset_parser(self) -> None:
+        self._mav.buf = bytearray()
+        self._mav.buf_index = 0
+        self._mav.expected_length = mavlink.HEADER_LEN_V1 + 2
+        self._mav.have_prefix_error = False
 
 
 def msg_id(name: str) -> int:

@@ -221,7 +221,7 @@ class MavlinkSession:
         if isinstance(self.transport, DatagramTransport):
             grams = self.transport.read_datagrams()
             now = self.clock.now()
-            batches = [(addr, self.codec.decode(d)) for addr, d in grams]
+            batches = [(addr, self.codec.decode_datagram(d)) for addr, d in grams]
         else:
             data = self.transport.read()
             now = self.clock.now()

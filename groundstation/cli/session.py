@@ -249,15 +249,20 @@ def start_sim_flight(
     log_dir: Path | None = None,
     scenario: str | None = None,
     on_tick: Callable[[FlightApp], None] | None = None,
+    via: Callable[[Any, Any], tuple[Any, Any]] | None = None,
 ) -> tuple[FlightRun, SimVehicle]:
-    """The simulated vehicle and a connected FlightApp with the scripted plan, not yet flying."""
+    """The simulated vehicle and a connected FlightApp with the scripted plan, not yet flying.
+    ``via(link_source, video_source)`` returns what the ground station connects to instead (a
+    fault-injecting proxy in front of the simulator's MAVLink endpoint or video stream)."""
     sim = SimVehicle(cfg, lockstep=lockstep, log_dir=log_dir)
     sim.start()
     try:
+        link_source, video_source = (sim.link_source, sim.video_source) if via is None else via(
+            sim.link_source, sim.video_source)
         app = open_app(
             cfg,
-            sim.link_source,
-            sim.video_source,
+            link_source,
+            video_source,
             sim.clock,
             lockstep=lockstep,
             log_dir=log_dir,
@@ -287,10 +292,12 @@ def fly_sim(
     on_ready: Callable[[FlightApp], None] | None = None,
     on_tick: Callable[[FlightApp], None] | None = None,
     stop: threading.Event | None = None,
+    via: Callable[[Any, Any], tuple[Any, Any]] | None = None,
 ) -> tuple[dict[str, Any], FlightRun, SimVehicle]:
     """A whole scripted flight on the built-in simulator; returns (report, run, sim). The caller
-    stops ``run.app`` and ``sim`` (see :func:`close_run`)."""
-    run, sim = start_sim_flight(cfg, lockstep=lockstep, log_dir=log_dir, scenario=scenario, on_tick=on_tick)
+    stops ``run.app`` and ``sim`` (see :func:`close_run`); ``via``: see :func:`start_sim_flight`."""
+    run, sim = start_sim_flight(cfg, lockstep=lockstep, log_dir=log_dir, scenario=scenario, on_tick=on_tick,
+                                via=via)
     if on_ready is not None:
         on_ready(run.app)
     limit = duration_s if duration_s is not None else plan_duration_s(cfg)

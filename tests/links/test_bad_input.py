@@ -102,8 +102,9 @@ def test_time_going_backwards_out_of_order_and_reboot(r):
                                  0, 0, 0, 0))
     r.idle(0.1)
     assert r.link.health().counters["out_of_order"] == n0 + 1
-    # far back: the vehicle rebooted
+    # far back, twice on a clock that advances: the vehicle rebooted (once is a bad frame)
     r.vehicle_end.write(v.encode("attitude", 50, 0, 0, 0, 0, 0, 0))
+    r.vehicle_end.write(v.encode("attitude", 60, 0, 0, 0, 0, 0, 0))
     r.idle(0.5)
     assert r.link.health().reboots_detected >= 1
     assert any(e.kind is LinkEventKind.VEHICLE_REBOOT for e in r.events)

@@ -44,8 +44,10 @@ def test_out_of_order_dropped_and_reboot_detected():
     assert cs.stamp("IMU", 99.95, 150.02) is None  # 50 ms back: out of order
     assert cs.out_of_order == 1
     assert cs.stamp("ATTITUDE", 99.95, 150.02) is not None  # per stream
-    t = cs.stamp("IMU", 0.5, 151.0)  # 99.5 s back: a reboot
-    assert cs.reboots == 1 and not cs.synced and t == pytest.approx(151.0)
+    assert cs.stamp("IMU", 0.5, 151.0) is None  # 99.5 s back: a reboot if the next sample agrees
+    assert cs.reboots == 0 and cs.false_jumps == 1
+    t = cs.stamp("ATTITUDE", 0.52, 151.02)  # it does: the new clock advanced with the ground's
+    assert cs.reboots == 1 and not cs.synced and t == pytest.approx(151.02)
     exchange(cs, 152.0, 150.5, 0.001, 0.001)
     assert cs.offset == pytest.approx(150.5, abs=1e-6)
 
@@ -68,3 +70,22 @@ def test_rate_meter():
     assert m.rate("A", 0.066 * 99 + 3.5) == 0.0
     assert m.rate("nothing", 1.0) == 0.0
     assert m.counts["A"] == 100
+
+
+def test_a_lone_far_jump_is_no_reboot():
+    """One corrupted or forged frame with a valid checksum, far back or far ahead, between
+    genuine ones: dropped and counted, the clock sync keeps its offset."""
+    cs = ClockSync(reboot_backjump_s=1.0)
+    exchange(cs, 149.0, 50.0, 0.001, 0.001)
+    t_v = 99.0
+    for k in range(50):
+        t_v += 0.02
+        t_r = t_v + 50.001
+        assert cs.stamp("ATTITUDE", t_v, t_r) is not None
+        if k % 5 == 0:
+            assert cs.stamp("ATTITUDE", 0.0, t_r) is None  # time_boot_ms = 0
+            assert cs.stamp("ATTITUDE", 0.0, t_r) is None  # twice: not a clock that advances
+        if k % 7 == 0:
+            assert cs.stamp("IMU", t_v + 3600.0, t_r) is None  # an hour in the future
+    assert cs.reboots == 0 and cs.synced and cs.offset == pytest.approx(50.0, abs=1e-3)
+    assert cs.false_jumps == 10 * 2 + 8

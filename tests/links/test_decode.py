@@ -78,3 +78,20 @@ def test_mode_encodings():
         c = px4_custom_mode(main, sub)
         assert px4_split(c) == (main, sub) and px4_mode(c) is mode
     assert px4_custom_mode(6, 0) == 0x60000  # OFFBOARD
+
+
+def test_a_truncated_datagram_does_not_swallow_the_next_one():
+    """On UDP a frame never spans datagrams: a cut frame is dropped at its datagram's end and the
+    next datagram's HEARTBEAT still arrives (it was lost, and with it the link, under mutated
+    frames); a byte stream keeps joining its pieces."""
+    tx = MavCodec(1, 1)
+    hb = tx.encode("heartbeat", 2, 3, 0, 0, 4)
+    att = tx.encode("attitude", 1000, 0.1, 0.2, 0.3, 0.0, 0.0, 0.0)
+    for cut in (1, 3, 5, 8, 12, len(att) - 1):
+        rx = MavCodec(255, 190)
+        assert rx.decode_datagram(att[:cut]) == []
+        assert [m.get_type() for m in rx.decode_datagram(hb)] == ["HEARTBEAT"]
+        assert [m.get_type() for m in rx.decode_datagram(att)] == ["ATTITUDE"]
+        assert rx.bad_frames >= 1 and rx.bad_bytes >= 1
+    stream = MavCodec(255, 190)  # a byte stream: the two halves of one frame are one frame
+    assert stream.decode(att[:7]) == [] and [m.get_type() for m in stream.decode(att[7:])] == ["ATTITUDE"]
