@@ -20,6 +20,7 @@ from __future__ import annotations
 import argparse
 import json
 import logging
+import os
 import sys
 import tempfile
 import time
@@ -104,6 +105,7 @@ def main() -> int:
     rows: list[Outcome] = []
     follow_sim_t = None
     t0 = time.monotonic()
+    load0 = os.getloadavg()
     for case in all_cases:
         at = (follow_sim_t if follow_sim_t is not None else 14.0) + FAULT_AT_S
         print(f"... {case.name}", file=sys.stderr, flush=True)
@@ -118,8 +120,10 @@ def main() -> int:
     if kills:
         print(f"... kill -9 × {kills}", file=sys.stderr, flush=True)
         rows.append(kill9_campaign(root, kills, args.seed))
+    load = os.getloadavg()
     print(f"\nfault-injection campaign, {'quick' if args.quick else 'full'}: {follow:.0f} s of following "
-          f"per flight, {time.monotonic() - t0:.0f} s wall\n")
+          f"per flight, {time.monotonic() - t0:.0f} s wall, load average {load0[0]:.1f} at the start, "
+          f"{load[0]:.1f} at the end ({os.cpu_count()} CPUs)\n")
     print(fmt_table(rows))
     if args.json:
         args.json.write_text(json.dumps([r.__dict__ for r in rows], indent=1, default=str))

@@ -16,7 +16,7 @@ Every stamped message goes through :meth:`ClockSync.stamp`: its vehicle time mus
 per stream. A small step back is an out-of-order sample (dropped, counted); a step back of more
 than ``reboot_backjump_s`` is a vehicle reboot once the next sample agrees with it (its vehicle
 time advanced, as the ground's, since the first): then all estimates restart and ``reboots``
-counts it. A lone sample far back, or one that would be more than ``reboot_backjump_s`` in the
+counts it; likewise a TIMESYNC reply whose offset jumped. A lone sample far back, or one that would be more than ``reboot_backjump_s`` in the
 ground's future, is dropped and counted (``false_jumps``): one corrupted or forged frame with a
 valid checksum must not pass for a reboot (it did, 311 times for 1112 such frames in the
 fault-injection campaign, each restarting the clock sync and re-requesting every stream).
@@ -48,6 +48,8 @@ class ClockSync:
         self._last_t: dict[str, float] = {}
         self._pending: dict[int, float] = {}
         self._reboot_candidate: tuple[float, float] | None = None
+        self._jump_candidate: float | None = None
+        """offset of a TIMESYNC reply far from the estimate, waiting for a second one"""
         """(vehicle time, ground receive time) of a sample far back, waiting for a second one"""
         self._offset: float | None = None
         self._rtt: float | None = None
@@ -81,9 +83,16 @@ class ClockSync:
         t_vehicle = tc1_ns * 1e-9
         offset = 0.5 * (t_sent + t_recv_s) - t_vehicle
         if self._offset is not None and abs(offset - self._offset) > self._backjump + rtt:
-            # the vehicle clock jumped: a reboot (time back) or a replaced vehicle
+            # the vehicle clock jumped (a reboot, or a replaced vehicle) if the next reply agrees;
+            # else this one was a bad frame that happened to answer our request
+            cand, self._jump_candidate = self._jump_candidate, offset
+            if cand is None or abs(offset - cand) > self._backjump + rtt:
+                self.false_jumps += 1
+                return False
             self._restart()
             self.reboots += 1
+        else:
+            self._jump_candidate = None
         self._samples.append(TimesyncSample(offset, rtt, t_recv_s))
         self._update()
         return True
@@ -150,6 +159,7 @@ class ClockSync:
 
     def _restart(self) -> None:
         self._reboot_candidate = None
+        self._jump_candidate = None
         self._samples.clear()
         self._passive.clear()
         self._passive_min = None

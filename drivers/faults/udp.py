@@ -225,6 +225,8 @@ class FaultProxy:
 
     def _impair(self, direction: str, data: bytes, now: float) -> None:
         st, sp, rng = self.stats, self.spec, self.rng
+        if sp.loss or sp.duplicate or sp.reorder:
+            st.events.setdefault("impairment", now)  # from the first datagram on
         if self._in_burst(now):
             st.burst_dropped += 1
             return

@@ -10,6 +10,8 @@ from __future__ import annotations
 import math
 from functools import partial
 
+import numpy as np
+
 from drivers.mavlink.codec import MAVLinkMessage, text_of
 from drivers.mavlink.session import MavlinkSession
 from groundstation.config.link import LinkConfig
@@ -79,14 +81,26 @@ class ArduPilotParams:
                 raise CommandRejected(f"no PARAM_VALUE for {name} within {timeout_s:.1f} s "
                                       "(unknown parameter?)")
 
+    def _confirmed(self, name: str, seq: int, value: float) -> bool:
+        """A PARAM_VALUE for ``name`` with ``value`` (as float32) arrived after arrival ``seq``."""
+        v = self._values.get(name)
+        return v is not None and v[2] > seq and math.isclose(v[0], value, rel_tol=1e-6, abs_tol=1e-6)
+
     def set(self, name: str, value: float, timeout_s: float = 3.0) -> float:
+        """PARAM_SET until the vehicle answers with ``value`` (resent every ``param_timeout_s``);
+        a late or duplicated answer to an earlier request, with the old value, does not confirm
+        it. At ``timeout_s`` the vehicle's latest other answer is returned (it refused the value),
+        or :class:`CommandRejected` when it gave none."""
         s = self._s
         if not math.isfinite(value):
             raise CommandRejected(f"{name}: refusing to send a non-finite value {value!r}")
         if name not in self._values:
             self.get(name, timeout_s)
         ptype = self._values[name][1]
+        want = float(np.float32(value))
         deadline = self._clock.now() + timeout_s
+        with s.lock:
+            first = self._seq
         while True:
             t_req = self._clock.now()
             with s.lock:
@@ -94,10 +108,13 @@ class ArduPilotParams:
             s.encode_send("param_set", s.target_system or 0, s.target_component, name.encode(),
                           float(value), ptype)
             wait = min(self._cfg.param_timeout_s, deadline - t_req)
-            if s.wait_until(partial(self._newer, name, seq), wait):
+            if s.wait_until(partial(self._confirmed, name, seq, want), wait):
                 return self._values[name][0]
             if self._clock.now() >= deadline:
                 s.ensure_alive()
+                with s.lock:
+                    if self._newer(name, first):
+                        return self._values[name][0]
                 raise CommandRejected(f"{name} = {value}: not confirmed within {timeout_s:.1f} s")
 
     def prepare_attitude_control(self, timeout_s: float = 10.0) -> AttitudeControlSetup:

@@ -200,7 +200,7 @@ def _onset(case: Case, stats: dict[str, Any], relay: Any, seen: dict[str, float]
     ev = stats.get("events") or {}
     if ev:
         return float(min(ev.values()))
-    return seen.get("start")
+    return seen.get("log_error", seen.get("start"))
 
 
 def _judge(out: Outcome, case: Case, rep: dict[str, Any], stats: dict[str, Any], relay: Any,
@@ -216,6 +216,10 @@ def _judge(out: Outcome, case: Case, rep: dict[str, Any], stats: dict[str, Any],
     if not stats and not out.crash:
         out.fail("no proxy statistics")
     after = [f for f in failsafes if onset is not None and f.t_s >= onset - 0.05]
+    if onset is None and failsafes:
+        f = failsafes[0]
+        out.failsafe = f"(fault not reached: {f.kind.value} before it)"
+        out.fail("the fault was not injected: the flight ended before")
     if after:
         f = after[0]
         out.failsafe = f"{f.kind.value} → {f.action}"
@@ -286,14 +290,14 @@ def _only_child(folder: Path) -> str | None:
 # --- disk full -----------------------------------------------------------------------------------
 
 
-def run_disk_full(follow_s: float, log_root: Path, size_mb: int = 24) -> Outcome:
+def run_disk_full(follow_s: float, log_root: Path, size_mb: int = 12) -> Outcome:
     """The flight log on a small tmpfs (as root) or under RLIMIT_FSIZE: the disk fills in flight."""
     case = Case("disk full", must_complete=True)
     if os.geteuid() == 0:
         mnt = Path(tempfile.mkdtemp(prefix="fault-tmpfs-", dir=log_root))
         subprocess.run(["mount", "-t", "tmpfs", "-o", f"size={size_mb}m", "tmpfs", str(mnt)], check=True)
         try:
-            out = run_flight(case, follow_s, log_root, log_dir=mnt, extra=["flight.log_min_free_mb=10"])
+            out = run_flight(case, follow_s, log_root, log_dir=mnt, extra=["flight.log_min_free_mb=4"])
             out.name = f"disk full (tmpfs {size_mb} MB)"
         finally:
             subprocess.run(["umount", "-l", str(mnt)], check=False)
@@ -311,7 +315,7 @@ def run_disk_full(follow_s: float, log_root: Path, size_mb: int = 24) -> Outcome
 # --- kill -9 -------------------------------------------------------------------------------------
 
 
-def kill9_once(log_root: Path, at_s: float, follow_s: float = 10.0) -> dict[str, Any]:
+def kill9_once(log_root: Path, at_s: float, follow_s: float = 30.0) -> dict[str, Any]:
     """``groundstation sim`` as a process, SIGKILL ``at_s`` after its log's first record; how far
     the log reads."""
     base = Path(tempfile.mkdtemp(prefix="kill9-", dir=log_root))
@@ -325,7 +329,8 @@ def kill9_once(log_root: Path, at_s: float, follow_s: float = 10.0) -> dict[str,
         time.sleep(at_s)
         t_kill, wall_kill = time.monotonic(), time.time()
         alive = proc.poll() is None
-        os.kill(proc.pid, signal.SIGKILL)
+        if alive:
+            os.kill(proc.pid, signal.SIGKILL)
         proc.wait(10.0)
     finally:
         time.sleep(0.5)
@@ -383,10 +388,18 @@ def last_tlog_time(path: Path) -> float:
     return last
 
 
-def kill9_campaign(log_root: Path, n: int, seed: int, lo_s: float = 0.5, hi_s: float = 20.0) -> Outcome:
+def kill9_campaign(log_root: Path, n: int, seed: int, lo_s: float = 0.5, hi_s: float = 12.0) -> Outcome:
+    """``n`` kills at random times after the log's start (one whose flight had already ended, a
+    failsafe on a loaded machine, is run again at a new time, at most twice)."""
     rng = random.Random(seed)
     out = Outcome(f"kill -9 × {n}")
-    results = [kill9_once(log_root, rng.uniform(lo_s, hi_s)) for _ in range(n)]
+    results = []
+    for _ in range(n):
+        for _attempt in range(3):
+            r = kill9_once(log_root, rng.uniform(lo_s, hi_s))
+            if r["alive_at_kill"]:
+                break
+        results.append(r)
     gaps = sorted(r["gap_s"] for r in results if r.get("gap_s") is not None)
     bad = [r for r in results if not r["ok"]]
     out.detail["runs"] = results

@@ -57,7 +57,13 @@ def test_timesync_detects_a_clock_jump_and_ignores_foreign_replies():
     exchange(cs, 60.0, 50.0, 0.001, 0.001)
     assert not cs.on_reply(123, 999, 61.0)  # not our ts1
     assert cs.stale_replies == 1
-    exchange(cs, 90.0, 80.0, 0.001, 0.001)  # vehicle time jumped back by 30 s
+    exchange(cs, 61.0, 50.0, 0.001, 0.001)
+    ts1 = cs.request(62.0)
+    assert not cs.on_reply(2**63 - 1, ts1, 62.002)  # a bad frame answering our request: no reboot
+    assert cs.reboots == 0 and cs.false_jumps == 1 and cs.offset == pytest.approx(50.0, abs=1e-6)
+    exchange(cs, 90.0, 80.0, 0.001, 0.001)  # vehicle time jumped back by 30 s ...
+    assert cs.reboots == 0 and cs.offset == pytest.approx(50.0, abs=1e-6)
+    exchange(cs, 91.0, 80.0, 0.001, 0.001)  # ... and the next reply agrees: a reboot
     assert cs.reboots == 1 and cs.offset == pytest.approx(80.0, abs=1e-6)
 
 
