@@ -16,10 +16,11 @@ Every stamped message goes through :meth:`ClockSync.stamp`: its vehicle time mus
 per stream. A small step back is an out-of-order sample (dropped, counted); a step back of more
 than ``reboot_backjump_s`` is a vehicle reboot once the next sample agrees with it (its vehicle
 time advanced, as the ground's, since the first): then all estimates restart and ``reboots``
-counts it; likewise a TIMESYNC reply whose offset jumped. A lone sample far back, or one that would be more than ``reboot_backjump_s`` in the
-ground's future, is dropped and counted (``false_jumps``): one corrupted or forged frame with a
-valid checksum must not pass for a reboot (it did, 311 times for 1112 such frames in the
-fault-injection campaign, each restarting the clock sync and re-requesting every stream).
+counts it; likewise a TIMESYNC reply whose offset jumped. A lone sample far back, or one that
+would be more than ``reboot_backjump_s`` in the ground's future, is dropped and counted
+(``false_jumps``): one corrupted or forged frame with a valid checksum must not pass for a reboot
+(it did, 311 times for 1112 such frames in the fault-injection campaign, each restarting the
+clock sync and re-requesting every stream).
 Pure logic, no clock reads: the caller passes every time.
 """
 
