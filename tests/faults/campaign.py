@@ -148,6 +148,8 @@ def run_flight(case: Case, follow_s: float, log_root: Path, camera_at_sim_s: flo
 
     def on_tick(app: Any) -> None:
         now = time.monotonic()
+        if app.fsm.state not in (FlightState.DISCONNECTED, FlightState.CONNECTED, FlightState.READY):
+            seen.setdefault("armed", now)  # armed or beyond
         if app.fsm.state is FlightState.FOLLOWING:
             seen.setdefault("following", now)
             if now - seen["following"] >= (0.0 if case.camera else FAULT_AT_S) - 1e-9:
