@@ -30,14 +30,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from drivers.faults.udp import ProxySpec  # noqa: E402
 from groundstation.cli.sim import raise_priority  # noqa: E402
-from tests.faults.campaign import (  # noqa: E402
-    FAULT_AT_S,
-    Case,
-    Outcome,
-    kill9_campaign,
-    run_disk_full,
-    run_flight,
-)
+from tests.faults.campaign import FAULT_AT_S, Case, Outcome, run_flight  # noqa: E402
+from tests.faults.logfaults import kill9_campaign, run_disk_full  # noqa: E402
 
 
 def cases(mutations: int, flight_s: float) -> list[Case]:

@@ -11,7 +11,8 @@ import pytest
 
 from drivers.faults.udp import ProxySpec
 from groundstation.cli.sim import raise_priority
-from tests.faults.campaign import Case, kill9_once, run_flight
+from tests.faults.campaign import Case, run_flight
+from tests.faults.logfaults import kill9_once
 
 pytestmark = pytest.mark.slow
 
