@@ -8,6 +8,7 @@ outgoing MAVLink messages are decoded from the link (``drivers.mavlink.wiretap``
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
@@ -99,7 +100,10 @@ def _fly(case: Case) -> Flown:
             f = todo.pop(0)
             flown.t_faults.append((app.fsm.state, sim.inject_fault(f.kind, f.duration_s)))
         hit = [f for f in app.supervisor.failsafes if f.kind is case.expect]
-        if not todo and hit and t > hit[0].t_s + case.watch_s:
+        # a "stop commanding" reaction is followed until the link is back (its LAND then)
+        t_back = (flown.t_faults[-1][1] + case.faults[-1].duration_s
+                  if case.reaction is Reaction.STOP and flown.t_faults else -math.inf)
+        if not todo and hit and t > max(hit[0].t_s, t_back) + case.watch_s:
             assert run.plan is not None
             run.plan.step_name = PlanStep.DONE  # seen enough
 
