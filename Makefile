@@ -5,6 +5,8 @@ VENV ?= .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 PYTEST_ARGS ?=
+# the suite on two workers, each test file on one (module fixtures built once); WORKERS=0: serial
+WORKERS ?= 2
 SUDO := $(shell [ "$$(id -u)" = 0 ] || echo sudo)
 
 .PHONY: all install test sim lint typecheck bench chromium clean
@@ -32,7 +34,7 @@ chromium:
 test: $(STAMP) chromium
 	$(VENV)/bin/ruff check groundstation drivers web tests benchmarks
 	$(VENV)/bin/mypy groundstation drivers web
-	$(PY) -m pytest $(PYTEST_ARGS)
+	$(PY) -m pytest $(if $(filter 0,$(WORKERS)),,-n $(WORKERS) --dist loadfile) $(PYTEST_ARGS)
 
 sim: $(STAMP)
 	$(VENV)/bin/groundstation sim --scenario paper-experiment

@@ -23,9 +23,11 @@ from tests.faults.campaign import ROOT, SCENARIO, Case, Outcome, only_child, run
 def run_disk_full(follow_s: float, log_root: Path, size_mb: int = 12) -> Outcome:
     """The flight log on a small tmpfs (as root) or under RLIMIT_FSIZE: the disk fills in flight."""
     case = Case("disk full", must_complete=True)
-    if os.geteuid() == 0:
-        mnt = Path(tempfile.mkdtemp(prefix="fault-tmpfs-", dir=log_root))
-        subprocess.run(["mount", "-t", "tmpfs", "-o", f"size={size_mb}m", "tmpfs", str(mnt)], check=True)
+    mnt = Path(tempfile.mkdtemp(prefix="fault-tmpfs-", dir=log_root))
+    # root in a container without CAP_SYS_ADMIN cannot mount: the file size limit then
+    if os.geteuid() == 0 and subprocess.run(
+            ["mount", "-t", "tmpfs", "-o", f"size={size_mb}m", "tmpfs", str(mnt)],
+            capture_output=True).returncode == 0:
         try:
             out = run_flight(case, follow_s, log_root, log_dir=mnt, extra=["flight.log_min_free_mb=4"])
             out.name = f"disk full (tmpfs {size_mb} MB)"

@@ -72,6 +72,7 @@ def test_driven_into_the_ground_while_following_contact_detected_and_climbs_away
     assert len(contacts) == 1, sup.failsafes
     t_det = contacts[0].t_s - t0
     assert 0.0 < t_det - t_td <= 1.0, (t_td, t_det)
+    print(f"touchdown at {t_td:.3f} s, contact detected {t_det - t_td:.3f} s later")
     assert [f["kind"] for f in rep["failsafes"]] == ["contact"]
     airborne = [x for x in ticks if x[1] in ("HOVER", "FOLLOWING") and x[0] < t_td]
     assert len(airborne) > 100 and not any(x[2] for x in airborne)
