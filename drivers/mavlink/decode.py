@@ -35,6 +35,13 @@ class UnknownEnum(ValueError):
     """A field holds a value its enum does not define (counted apart from non-finite fields)."""
 
 
+class Implausible(ValueError):
+    """A finite field outside the range its message defines (counted as "implausible")."""
+
+
+_ANGLE_TOL_RAD = 1e-3
+
+
 def _vec(*values: float) -> Arr:
     return np.array(values, dtype=float)
 
@@ -73,7 +80,15 @@ def euler_quat(roll: float, pitch: float, yaw: float) -> tuple[float, float, flo
 
 
 def attitude(msg: Any, t_meas: float, t_recv: float) -> list[Sample]:
+    """ATTITUDE: roll and yaw in [-π, π] (yaw [0, 2π] too: some autopilots send it so), pitch in
+    [-π/2, π/2]. An angle beyond is no attitude, though any finite angles make a unit quaternion
+    (a roll of 3e9 rad passed every later check and pointed the flow window off the image)."""
     _finite(msg.roll, msg.pitch, msg.yaw)
+    tol = _ANGLE_TOL_RAD
+    if (abs(msg.roll) > math.pi + tol or abs(msg.pitch) > 0.5 * math.pi + tol
+            or not -math.pi - tol <= msg.yaw <= 2.0 * math.pi + tol):
+        raise Implausible(f"ATTITUDE angles out of range: roll {msg.roll:.3g}, pitch "
+                          f"{msg.pitch:.3g}, yaw {msg.yaw:.3g} rad")
     q = euler_quat(msg.roll, msg.pitch, msg.yaw)
     return [AttitudeSample(t_meas, t_recv, _vec(*q), _vec(msg.rollspeed, msg.pitchspeed,
                                                            msg.yawspeed))]

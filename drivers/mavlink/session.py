@@ -361,6 +361,10 @@ class MavlinkSession:
             self.counters["unknown_enum"] += 1
             log.debug("dropped %s: %s", kind, exc)
             return
+        except decode.Implausible as exc:
+            self.counters["implausible"] += 1
+            log.debug("dropped %s: %s", kind, exc)
+            return
         except ValueError:
             self.counters["nonfinite"] += 1
             return

@@ -5,9 +5,11 @@ time of 2^63 µs) are dropped and counted in ``counters["implausible"]`` (and in
 
 from __future__ import annotations
 
+import numpy as np
 import pytest
 
 from drivers.mavlink.codec import MavCodec
+from groundstation.core.frames import euler_to_quat
 from groundstation.core.plausibility import SensorBounds, implausible
 from groundstation.core.types import (
     AttitudeSample,
@@ -58,3 +60,24 @@ def test_absurd_values_dropped_and_counted(r):
             prev = s
     assert sum(isinstance(s, ImuSample) for s in fresh) >= 4  # still flowing
     assert sum(isinstance(s, AttitudeSample) for s in fresh) >= 4
+
+
+def test_attitude_angles_out_of_their_range_are_dropped(r):
+    """Any finite Euler angles make a unit quaternion: a roll of 3e9 rad (the fault campaign's
+    mutated frames) once passed every check and pointed the flow window off the image. Angles
+    beyond the message's range are dropped; the range's edges are kept."""
+    v = MavCodec(1, 1)
+    t = int(r.emu.time_boot_s * 1000) + 1
+    n0 = r.link.health().counters["implausible"]
+    n_samples = len(r.samples)
+    bad = [(3.0e9, 0.0, 0.0), (0.0, 2.0, 0.0), (0.0, 0.0, 1e38), (-3.3, 0.0, 0.0), (0.0, 0.0, -4.0)]
+    edge = [(-3.1415, 0.0, 0.0), (0.0, 1.5707, 0.0), (0.0, 0.0, 6.2)]  # yaw in [0, 2π] is kept
+    for k, (roll, pitch, yaw) in enumerate(bad + edge):
+        r.vehicle_end.write(v.encode("attitude", t + k, roll, pitch, yaw, 0.0, 0.0, 0.0))
+    r.idle(0.3)
+    assert r.link.health().counters["implausible"] - n0 == len(bad)
+    kept = [s for s in r.samples[n_samples:] if isinstance(s, AttitudeSample)]
+    for roll, pitch, yaw in edge:
+        q = euler_to_quat(roll, pitch, yaw)
+        assert any(min(np.abs(s.q_ned_frd - q).max(), np.abs(s.q_ned_frd + q).max()) < 1e-6
+                   for s in kept), (roll, pitch, yaw)
