@@ -64,7 +64,6 @@ class Supervisor:
     pending: list[Pending] = field(default_factory=list)
     engaged_at_s: float | None = None
     lyap: LyapunovMonitor | None = None
-    _hold_since: float | None = None
     _arm_deadline: float | None = None
     _arm_next_try: float = 0.0
     _land_after_link: bool = False
