@@ -192,15 +192,27 @@ class ArduPilotLink:
         key = key if key is not None else self._key()
         if key is None:
             raise SigningError("no signing key: set link.signing_key_file")
+        if self._status is not None and self._status.armed:
+            raise SigningError("the vehicle is armed: ArduPilot ignores SETUP_SIGNING while "
+                               "armed (\"Won't setup signing when armed\"); disarm first")
         with s.lock:
+            previous = s.codec.signing_key
             raw = s.codec.encode("setup_signing", s.target_system or 0, s.target_component,
                                  list(key), wall_timestamp())
             s.send(raw, keep=False)  # the key must not reach the .tlog
             s.enable_signing(key)
-        before = s.codec.signed_accepted
+            before = s.codec.signed_accepted
+            refused = s.codec.unsigned_refused + s.codec.bad_signature
         if not s.wait_until(lambda: s.codec.signed_accepted > before, timeout_s):
-            raise SigningError(f"SETUP_SIGNING sent, but no signed message came back within "
-                               f"{timeout_s:.1f} s ({s.codec.unsigned_refused} unsigned refused)")
+            with s.lock:  # back to the key (or none) the vehicle still has: the link stays usable
+                refused = s.codec.unsigned_refused + s.codec.bad_signature - refused
+                if previous is None:
+                    s.codec.disable_signing()
+                else:
+                    s.enable_signing(previous)
+            raise SigningError(f"SETUP_SIGNING sent, but no message signed with the new key came "
+                               f"back within {timeout_s:.1f} s ({refused} refused); the link "
+                               f"keeps its previous signing state")
         log.info("MAVLink signing on: the vehicle signs with our key")
 
     def close(self) -> None:

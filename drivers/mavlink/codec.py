@@ -123,6 +123,12 @@ class MavCodec:
         return self._mav.signing.secret_key is not None
 
     @property
+    def signing_key(self) -> bytes | None:
+        """The key in use (to restore it after a failed key change); never log it."""
+        k = self._mav.signing.secret_key
+        return None if k is None else bytes(k)
+
+    @property
     def signing_timestamp(self) -> int:
         return int(self._mav.signing.timestamp)
 

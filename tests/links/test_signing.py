@@ -178,6 +178,35 @@ def test_setup_signing_provisions_the_emulator_and_keeps_the_key_out_of_the_log(
     assert r.link.commands.set_mode(FlightMode.GUIDED_NOGPS).accepted  # signed commands work
 
 
+def test_setup_signing_vehicle_signs_a_minute_ahead_and_our_stream_is_still_accepted(key_file):
+    """As ArduPilot (GCS_Signing.cpp): after SETUP_SIGNING the vehicle signs from our
+    initial_timestamp + 60 s; we take its timestamp up and our signed commands still pass."""
+    r = _rig(key_file, setup=True)
+    t_setup = wall_timestamp()
+    r.link.connect(5.0)
+    r.idle(0.5)
+    assert r.link.session.codec.signing_timestamp >= t_setup + 60 * 100_000  # the vehicle's
+    e0 = r.emu.health()
+    assert r.link.commands.set_mode(FlightMode.GUIDED_NOGPS).accepted
+    e1 = r.emu.health()
+    assert e1["bad_signature"] == e0["bad_signature"] and e1["signed_accepted"] > e0["signed_accepted"]
+
+
+def test_setup_signing_refused_while_armed_by_the_vehicle_and_by_the_driver(key_file):
+    r = _rig(key_file)  # signed from boot with this key; a new key must not be taken armed
+    r.link.connect(5.0)
+    r.ready_to_fly()
+    assert r.emu.armed
+    s = r.link.session
+    s.encode_send("setup_signing", 1, 1, list(OTHER), wall_timestamp())  # straight to it
+    r.idle(0.5)
+    assert "ERROR: Won't setup signing when armed" in [t.text for t in s.recent_texts]
+    with pytest.raises(SigningError, match="armed"):
+        r.link.setup_signing(OTHER)  # the driver says why, sends nothing
+    assert r.link.session.codec.signing_key == key_file.read_bytes()
+    assert r.link.commands.disarm(force=True).accepted  # still signed with the old key
+
+
 def test_unprovisioned_vehicle_with_a_key_configured_fails_to_connect_with_the_reason(key_file):
     data = {"link": {"signing_key_file": str(key_file)}}
     r = make_lockrig(data=data, emulator_cls=ArduPilotEmulator)  # the vehicle has no key

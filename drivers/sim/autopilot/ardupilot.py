@@ -72,6 +72,8 @@ class ArduPilotEmulator(EmulatorBase):
                     | mav.MAV_PROTOCOL_CAPABILITY_MAVLINK2
                     | mav.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_C_CAST)
     NAME = "ArduCopter (emulated)"
+    SIGNING_AHEAD = 60 * 100_000  # GCS_Signing.cpp: key.timestamp + 60 s
+    SIGNING_SETUP_DISARMED_ONLY = True  # "ERROR: Won't setup signing when armed"
 
     def __init__(self, world: Any, cfg: Any, transport: Any):
         super().__init__(world, cfg, transport)

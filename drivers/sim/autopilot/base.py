@@ -38,6 +38,9 @@ class EmulatorBase:
     """Subclasses set the identity constants and implement the personality hooks below."""
 
     AUTOPILOT = mav.MAV_AUTOPILOT_GENERIC
+    SIGNING_AHEAD = 0
+    """added to SETUP_SIGNING's initial_timestamp (10 µs units) for our first signed message"""
+    SIGNING_SETUP_DISARMED_ONLY = False
     FLIGHT_SW_VERSION = 0
     CAPABILITIES = 0
     PARAM_FLOAT_ENCODING = True
@@ -245,17 +248,22 @@ class EmulatorBase:
         self.ep.enable_signing(key, timestamp)
 
     def _setup_signing(self, m: Any) -> None:
-        """SETUP_SIGNING as ArduPilot and PX4 handle it: a key enables (or, arriving signed with
-        the current key, replaces) signing at once; an all-zero key with timestamp 0 disables it.
-        Once signing is on, an unsigned SETUP_SIGNING never gets here (the codec refuses it)."""
+        """SETUP_SIGNING: a key enables (or, arriving signed with the current key, replaces)
+        signing at once, from the given timestamp plus ``SIGNING_AHEAD``; an all-zero key with
+        timestamp 0 disables it; refused while armed when ``SIGNING_SETUP_DISARMED_ONLY``. Once
+        signing is on, an unsigned SETUP_SIGNING never gets here (the codec refuses it;
+        ArduPilot accepts unsigned messages on its channel 0, USB: this emulator is stricter)."""
         if m.target_system not in (0, self.ep.system_id):
+            return
+        if self.armed and self.SIGNING_SETUP_DISARMED_ONLY:
+            self.statustext(mav.MAV_SEVERITY_WARNING, "ERROR: Won't setup signing when armed")
             return
         key = bytes(int(b) & 0xFF for b in m.secret_key)
         if not any(key) and int(m.initial_timestamp) == 0:
             self.ep.disable_signing()
             log.info("%s: signing disabled", self.NAME)
             return
-        self.ep.enable_signing(key, int(m.initial_timestamp))
+        self.ep.enable_signing(key, int(m.initial_timestamp) + self.SIGNING_AHEAD)
         log.info("%s: signing enabled", self.NAME)  # never the key
 
     def _command(self, m: Any, t: float) -> None:
