@@ -203,19 +203,19 @@ def test_signing_set_up_on_real_arducopter_refuses_an_unsigned_stranger(tmp_path
             assert got >= 20  # ATTITUDE at 10 Hz and the heartbeat, all signed
             assert h.counters["unsigned_refused"] == c0["unsigned_refused"]
             assert h.counters["bad_signature"] == c0["bad_signature"] == 0
-            before = link.params.get("GUID_TIMEOUT")
-            assert before == pytest.approx(3.0)
+            before = link.params.get("GUID_TIMEOUT")  # 1 s in our parameter file
+            value = 2.5 if abs(before - 2.5) > 0.1 else 1.5
 
             stranger = Gcs(f"tcp:127.0.0.1:{base + 2}", source_system=253, streams=False)
             for _ in range(3):
-                stranger.m.mav.param_set_send(1, 1, b"GUID_TIMEOUT", 1.5, 9)  # REAL32
+                stranger.m.mav.param_set_send(1, 1, b"GUID_TIMEOUT", value, 9)  # REAL32
                 stranger.pump(0.5)
             assert stranger.received >= 1 and stranger.signed == stranger.received  # SERIAL1 too
             assert link.params.get("GUID_TIMEOUT") == pytest.approx(before)  # ignored
 
             friend.connect()
-            assert friend.params.set("GUID_TIMEOUT", 1.5) == pytest.approx(1.5)
-            assert link.params.get("GUID_TIMEOUT") == pytest.approx(1.5)
+            assert friend.params.set("GUID_TIMEOUT", value) == pytest.approx(value)
+            assert link.params.get("GUID_TIMEOUT") == pytest.approx(value)
             assert friend.health().signing is SigningState.ON
         finally:
             if stranger is not None:
