@@ -57,6 +57,18 @@ def test_forged_frame_with_a_huge_timestamp_does_not_block_the_genuine_stream():
     assert len(rx.decode(_hb(tx))) == 1
 
 
+def test_two_ground_stations_with_the_same_ids_share_one_signing_stream():
+    """As in ArduPilot's MAVLink C library (checked there): a stream is (link id, system,
+    component); a second ground station with our ids and an older timestamp reads as a replay,
+    one with its own system id is a new stream."""
+    vehicle = _signed(KEY, 1, 1, ts=10**12)
+    first = _signed(KEY, 255, 190, ts=10**12 + 6 * 10**6)  # took the vehicle's +60 s timestamp
+    assert len(vehicle.decode(_hb(first))) == 1
+    assert vehicle.decode(_hb(_signed(KEY, 255, 190, ts=10**12 + 100))) == []
+    assert vehicle.bad_signature == 1
+    assert len(vehicle.decode(_hb(_signed(KEY, 254, 190, ts=10**12 + 100)))) == 1
+
+
 def test_outgoing_frames_are_signed_and_verified_by_a_peer_with_the_key():
     tx = _signed(KEY, 255, 190)
     frame = tx.encode("command_long", 1, 1, 400, 0, 1, 0, 0, 0, 0, 0, 0)
