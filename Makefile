@@ -5,7 +5,8 @@ VENV ?= .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 PYTEST_ARGS ?=
-# the suite on two workers, each test file on one (module fixtures built once); WORKERS=0: serial
+# the suite on two workers, each test file on one (module fixtures built once), then the tests
+# marked `alone` with the machine to themselves; WORKERS=0: all serially
 WORKERS ?= 2
 SUDO := $(shell [ "$$(id -u)" = 0 ] || echo sudo)
 
@@ -34,7 +35,12 @@ chromium:
 test: $(STAMP) chromium
 	$(VENV)/bin/ruff check groundstation drivers web tests benchmarks
 	$(VENV)/bin/mypy groundstation drivers web
-	$(PY) -m pytest $(if $(filter 0,$(WORKERS)),,-n $(WORKERS) --dist loadfile) $(PYTEST_ARGS)
+ifeq ($(WORKERS),0)
+	$(PY) -m pytest $(PYTEST_ARGS)
+else
+	$(PY) -m pytest -n $(WORKERS) --dist loadfile -m "not alone" $(PYTEST_ARGS)
+	$(PY) -m pytest -m alone $(PYTEST_ARGS)
+endif
 
 sim: $(STAMP)
 	$(VENV)/bin/groundstation sim --scenario paper-experiment

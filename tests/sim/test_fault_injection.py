@@ -55,6 +55,11 @@ def test_fault_command_over_the_simulator_processs_stdin(tmp_path):
     child = ChildProcess("drivers.sim.serve", ["--scenario", "flat"], log_dir=tmp_path)
     child.start()
     try:
+        # the world steps once its texture levels are built (seconds on busy cores): wait for it
+        deadline = time.monotonic() + 60.0
+        while time.monotonic() < deadline and not any(  # a camera capture past 0: it steps
+                tt.truth.t_s > 0.0 for tt in child.truth_history[-1:]):
+            time.sleep(0.1)
         n = len(child.replies)
         child.send("FAULT", {"kind": "rain", "duration_s": 1.0})  # refused, logged; the sim goes on
         t_sent = time.monotonic()
