@@ -24,6 +24,9 @@ from web import start_dashboard
 
 pytestmark = [
     pytest.mark.browser,
+    # a real-time flight, its dashboard and chromium's software WebGL: with a test worker beside
+    # them the page's round trips grow to seconds, so they run after the parallel part, alone
+    pytest.mark.alone,
     pytest.mark.skipif(chromium_missing() is not None, reason=chromium_missing() or ""),
 ]
 
