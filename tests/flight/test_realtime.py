@@ -9,7 +9,9 @@ from groundstation.cli.session import close_run, fly_sim
 from groundstation.config import load_scenario
 from groundstation.flight.types import ExitReason
 
-pytestmark = pytest.mark.slow
+# real time beside a second test worker: the simulator process falls behind and the flow goes stale
+# (issue 14 §6), so it runs in make test's alone part
+pytestmark = [pytest.mark.slow, pytest.mark.alone]
 
 
 def test_real_time_flight_over_udp_and_mjpeg():
