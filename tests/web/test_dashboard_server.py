@@ -227,7 +227,8 @@ def test_a_random_token_is_made_and_the_url_login_unlocks(flight, no_token_env):
 
         own = f"http://127.0.0.1:{d.port}"
         assert asyncio.run(_open_tab(d, origin=own, cookie=pair, while_open=in_control))[0] == 101
-        assert d.access.controller is None  # released when the tab went
+        # released when the tab went: the server sees the disconnect on its own thread
+        wait_for(lambda: d.access.controller is None, 10.0, "control released after the tab closed")
 
         def watch_only(cid: int) -> None:
             assert not d2.access.unlocked(cid)
