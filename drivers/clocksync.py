@@ -16,7 +16,12 @@ Every stamped message goes through :meth:`ClockSync.stamp`: its vehicle time mus
 per stream. A small step back is an out-of-order sample (dropped, counted); a step back of more
 than ``reboot_backjump_s`` is a vehicle reboot once the next sample agrees with it (its vehicle
 time advanced, as the ground's, since the first): then all estimates restart and ``reboots``
-counts it; likewise a TIMESYNC reply whose offset jumped. A lone sample far back, or one that
+counts it; likewise a TIMESYNC reply whose offset jumped and whose vehicle time went back (before
+the last reply's). An offset that jumped while the vehicle time went on (the vehicle's clock stood
+still or leapt ahead: a stalled simulator, a clock stepped by its owner) is no reboot: two agreeing
+replies restart the TIMESYNC estimate only, counted in ``clock_steps``; the samples per stream
+keep their order (a simulator stalled under load once passed for a reboot: clock sync and every
+stream restarted, mid-flight). A lone sample far back, or one that
 would be more than ``reboot_backjump_s`` in the ground's future, is dropped and counted
 (``false_jumps``): one corrupted or forged frame with a valid checksum must not pass for a reboot
 (it did, 311 times for 1112 such frames in the fault-injection campaign, each restarting the
@@ -49,9 +54,11 @@ class ClockSync:
         self._last_t: dict[str, float] = {}
         self._pending: dict[int, float] = {}
         self._reboot_candidate: tuple[float, float] | None = None
-        self._jump_candidate: float | None = None
-        """offset of a TIMESYNC reply far from the estimate, waiting for a second one"""
         """(vehicle time, ground receive time) of a sample far back, waiting for a second one"""
+        self._jump_candidate: tuple[float, float] | None = None
+        """(offset, vehicle time) of a TIMESYNC reply far from the estimate, waiting for a second"""
+        self._last_tc1_s: float | None = None
+        """vehicle time of the last TIMESYNC reply taken"""
         self._offset: float | None = None
         self._rtt: float | None = None
         self.reboots = 0
@@ -59,6 +66,7 @@ class ClockSync:
         self.future_clamped = 0
         self.stale_replies = 0
         self.false_jumps = 0
+        self.clock_steps = 0
 
     # --- TIMESYNC -----------------------------------------------------------------------------
 
@@ -86,14 +94,20 @@ class ClockSync:
         if self._offset is not None and abs(offset - self._offset) > self._backjump + rtt:
             # the vehicle clock jumped (a reboot, or a replaced vehicle) if the next reply agrees;
             # else this one was a bad frame that happened to answer our request
-            cand, self._jump_candidate = self._jump_candidate, offset
-            if cand is None or abs(offset - cand) > self._backjump + rtt:
+            cand, self._jump_candidate = self._jump_candidate, (offset, t_vehicle)
+            if cand is None or abs(offset - cand[0]) > self._backjump + rtt:
                 self.false_jumps += 1
                 return False
-            self._restart()
-            self.reboots += 1
+            if self._last_tc1_s is not None and cand[1] >= self._last_tc1_s:
+                self._jump_candidate = None  # the vehicle's time went on: a step, not a reboot
+                self._samples.clear()
+                self.clock_steps += 1
+            else:
+                self._restart()
+                self.reboots += 1
         else:
             self._jump_candidate = None
+        self._last_tc1_s = t_vehicle
         self._samples.append(TimesyncSample(offset, rtt, t_recv_s))
         self._update()
         return True
@@ -161,6 +175,7 @@ class ClockSync:
     def _restart(self) -> None:
         self._reboot_candidate = None
         self._jump_candidate = None
+        self._last_tc1_s = None
         self._samples.clear()
         self._passive.clear()
         self._passive_min = None

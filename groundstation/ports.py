@@ -8,6 +8,7 @@ monotonic clock, given by a :class:`Clock` (the real one, or the simulator's tic
 from __future__ import annotations
 
 import enum
+import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Protocol, runtime_checkable
@@ -204,6 +205,10 @@ class LinkHealth:
     t_s: float
     connected: bool
     heartbeat_age_s: float
+    """since the vehicle's last HEARTBEAT (its mode and armed state)"""
+    message_age_s: float = math.inf
+    """since the last valid message from the vehicle, any type (decoded, plausible, from the locked
+    system and component, signed when signing is on): the link's liveness (``failsafe.link_lost_s``)"""
     rates_hz: Mapping[str, float] = field(default_factory=dict)
     """achieved rate per message name over the last few seconds"""
     rtt_s: float | None = None

@@ -431,8 +431,9 @@ class ArduPilotLink:
             invalid = (c["foreign_system"] + c["nonfinite"] + c["implausible"]
                        + c["out_of_order"] + c["handler_errors"] + c["spoofed_source"])
             hb_age = math.inf if s.last_hb_s is None else now - s.last_hb_s
+            msg_age = math.inf if s.last_valid_s is None else now - s.last_valid_s
             return LinkHealth(
-                t_s=now, connected=s.connected, heartbeat_age_s=hb_age,
+                t_s=now, connected=s.connected, heartbeat_age_s=hb_age, message_age_s=msg_age,
                 rates_hz=s.meter.rates(now), rtt_s=s.sync.rtt_s,
                 clock_offset_s=s.sync.offset if s.sync.synced else None,
                 messages_received=s.messages_received, invalid_messages=invalid,

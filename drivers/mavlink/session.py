@@ -42,6 +42,7 @@ from drivers.clocksync import ClockSync
 from drivers.handover import take_all
 from drivers.mavlink import decode
 from drivers.mavlink.codec import MavCodec, MAVLinkMessage, mav
+from drivers.mavlink.dedupe import DuplicateFilter
 from drivers.mavlink.signing import wall_timestamp
 from drivers.rates import RateMeter
 from drivers.transport import ByteTransport, DatagramTransport
@@ -100,7 +101,9 @@ class MavlinkSession:
             "foreign_system": 0, "other_component": 0, "nonfinite": 0, "unknown_enum": 0,
             "out_of_order": 0, "handler_errors": 0, "statustext": 0, "dropped_samples": 0,
             "gate_violations": 0, "implausible": 0, "second_autopilot": 0, "spoofed_source": 0,
+            "duplicates": 0,
         }
+        self._dups = DuplicateFilter(cfg.duplicate_window_s)
         self.target_system: int | None = cfg.target_system or None
         self.target_component = cfg.target_component or 1
         self.vehicle_address: Address | None = None
@@ -110,6 +113,9 @@ class MavlinkSession:
         self._spoof_sources: set[Address] = set()
         self.first_heartbeat: MAVLinkMessage | None = None
         self.last_rx_s: float | None = None
+        """ground time of the last message from the vehicle (any, before its checks)"""
+        self.last_valid_s: float | None = None
+        """... of the last one that passed every check (the link's liveness)"""
         self.last_hb_s: float | None = None
         self.connected = False
         self.messages_received = 0
@@ -260,6 +266,9 @@ class MavlinkSession:
         if addr is not None and self.vehicle_address is not None and addr != self.vehicle_address:
             self._spoofed(kind, addr, t)
             return
+        if self._dups.is_duplicate((src, comp, m.get_seq(), m.get_msgId(), m.get_crc()), t):
+            self.counters["duplicates"] += 1
+            return
         self.messages_received += 1
         self.last_rx_s = t
         if not self.connected:
@@ -270,12 +279,12 @@ class MavlinkSession:
         tv = decode.vehicle_time_s(m) if conv is not None else None
         if tv is None:
             self.meter.tick(kind, t)  # stamped telemetry ticks at its measurement time instead
+        refused = self._refused()
         try:
             if kind == "HEARTBEAT":
                 self.last_hb_s = t
             elif kind == "TIMESYNC":
                 self._timesync(m, t)
-                return
             elif kind == "STATUSTEXT":
                 self._statustext(m, t)
             if conv is not None:
@@ -286,6 +295,14 @@ class MavlinkSession:
         except (ValueError, TypeError, OverflowError, KeyError, IndexError) as exc:
             self.counters["handler_errors"] += 1
             log.debug("dropped %s: %r", kind, exc)
+        if self._refused() == refused:
+            self.last_valid_s = t
+
+    def _refused(self) -> int:
+        """Messages from the vehicle refused after decoding (the liveness counts none of them)."""
+        c, sync = self.counters, self.sync
+        return (c["nonfinite"] + c["unknown_enum"] + c["implausible"] + c["out_of_order"]
+                + c["handler_errors"] + sync.stale_replies + sync.false_jumps)
 
     def _wanted(self, src: int, comp: int) -> bool:
         return (self.cfg.target_system in (0, src)) and (self.cfg.target_component in (0, comp))

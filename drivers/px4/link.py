@@ -312,8 +312,9 @@ class Px4Link:
             invalid = (c["nonfinite"] + c["implausible"] + c["out_of_order"] + c["callback_errors"]
                        + c["foreign_system"])
             hb_age = math.inf if tel.last_hb_s is None else now - tel.last_hb_s
+            msg_age = math.inf if tel.last_valid_s is None else now - tel.last_valid_s
             return LinkHealth(
-                t_s=now, connected=tel.connected, heartbeat_age_s=hb_age,
+                t_s=now, connected=tel.connected, heartbeat_age_s=hb_age, message_age_s=msg_age,
                 rates_hz=tel.meter.rates(now), rtt_s=tel.sync.rtt_s,
                 clock_offset_s=tel.sync.offset if tel.sync.synced else None,
                 messages_received=tel.received, invalid_messages=invalid, bad_bytes=0,

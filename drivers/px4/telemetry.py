@@ -66,7 +66,8 @@ class Px4Telemetry:
         self.sync = ClockSync(cfg.timesync_window, cfg.reboot_backjump_s)
         self.meter = RateMeter(cfg.rate_window_s)
         self.counters = {"nonfinite": 0, "unknown_enum": 0, "out_of_order": 0, "callback_errors": 0,
-                         "foreign_system": 0, "statustext": 0, "gate_violations": 0, "implausible": 0}
+                         "foreign_system": 0, "other_component": 0, "statustext": 0, "gate_violations": 0,
+                         "implausible": 0}
         self.bounds = SensorBounds()
         """physical bounds: samples beyond them are dropped and counted ("implausible")"""
         self._positions = PositionTrack()
@@ -74,6 +75,8 @@ class Px4Telemetry:
         """ZYX yaw of the latest attitude (the output gate's safe hold keeps it)"""
         self.received = 0
         self.last_rx_s: float | None = None
+        self.last_valid_s: float | None = None
+        """ground time of the last callback whose data passed every check (the link's liveness)"""
         self.last_hb_s: float | None = None
         self.connected = False
         self._status: VehicleStatus | None = None
@@ -118,13 +121,22 @@ class Px4Telemetry:
                     if not self.connected:
                         self.connected = True
                         self.samples.append(LinkEvent(t, LinkEventKind.LINK_RESTORED))
+                    refused = self._refused()
                     fn(data, t)
+                    if self._refused() == refused:
+                        self.last_valid_s = t
             except ValueError:
                 self.counters["nonfinite"] += 1
             except Exception:  # a callback must never raise into MAVSDK
                 self.counters["callback_errors"] += 1
                 log.exception("MAVSDK callback failed")
         return cb
+
+    def _refused(self) -> int:
+        """Callbacks whose data was refused (the liveness counts none of them)."""
+        c, sync = self.counters, self.sync
+        return (c["nonfinite"] + c["unknown_enum"] + c["implausible"] + c["out_of_order"]
+                + c["foreign_system"] + c["other_component"] + sync.stale_replies + sync.false_jumps)
 
     def _stamp(self, stream: str, t_us: int, t: float) -> float | None:
         if not t_us:
@@ -213,6 +225,7 @@ class Px4Telemetry:
             self.counters["foreign_system"] += 1
             return
         if msg.component_id != 1:
+            self.counters["other_component"] += 1
             return
         f = convert.fields(msg)
         custom, base = int(f.get("custom_mode", 0)), int(f.get("base_mode", 0))
@@ -237,6 +250,9 @@ class Px4Telemetry:
             self.samples.append(LinkEvent(t, kind, "", mode, None, commanded))
 
     def _on_timesync(self, msg: Any, t: float) -> None:
+        if self._system_id is not None and msg.system_id != self._system_id:
+            self.counters["foreign_system"] += 1
+            return
         f = convert.fields(msg)
         tc1, ts1 = int(f.get("tc1", 0)), int(f.get("ts1", 0))
         if tc1 != 0:

@@ -44,6 +44,7 @@ class SimRunner:
         self._stop = threading.Event()
         self._epoch_s: float | None = None
         self._speed = 1.0
+        self._rt_last = 0.0
 
     # --- lockstep -----------------------------------------------------------------------------
 
@@ -148,10 +149,18 @@ class SimRunner:
                 emu.realtime_clock = None
 
     def realtime_now(self) -> float:
-        """Simulated time the wall clock says it is now (real-time mode), never behind the world."""
+        """Simulated time the wall clock says it is now (real-time mode) between two ticks: never
+        behind the world, never past its next tick, never back. When stepping falls behind, the
+        vehicle's clock is the world's (its telemetry's), not the wall's: answering TIMESYNC from
+        the wall ran that clock up to the lag ahead of the telemetry and, when the schedule then
+        slipped, back by as much, which the ground station took for a reboot."""
+        t_w = float(self.world.t_s)
         if self._epoch_s is None:
-            return float(self.world.t_s)
-        return max(float(self.world.t_s), (time.monotonic() - self._epoch_s) * self._speed)
+            return t_w
+        wall = (time.monotonic() - self._epoch_s) * self._speed
+        t = min(max(t_w, wall), t_w + float(self.world.dt_s))
+        self._rt_last = max(self._rt_last, t)
+        return self._rt_last
 
 
 class RunnerClock:

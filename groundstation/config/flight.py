@@ -83,7 +83,8 @@ class FailsafeConfig:
     telemetry_stale_s: float = param(
         0.5, lo=0.1, hi=10.0, unit="s", doc="no attitude/IMU for this long: fallback mode at once"
     )
-    link_lost_s: float = param(2.0, lo=0.5, hi=30.0, unit="s", doc="heartbeat age that means link lost")
+    link_lost_s: float = param(2.0, lo=0.5, hi=30.0, unit="s",
+                               doc="nothing valid from the vehicle (any message) this long: link lost")
     d_min_m: float = param(0.3, lo=0.05, hi=100.0, unit="m", doc="smallest allowed estimated clearance")
     clearance_action: ClearanceAction = param(ClearanceAction.CLIMB, choices=tuple(ClearanceAction))
     climb_rate_mps: float = param(0.5, lo=0.1, hi=5.0, unit="m/s")

@@ -94,6 +94,10 @@ class LinkConfig:
         1.0, lo=0.05, hi=60.0, unit="s",
         doc="vehicle time going back more than this = a reboot (less = an out-of-order sample, "
             "dropped)")
+    duplicate_window_s: float = param(
+        0.5, lo=0.01, hi=2.0, unit="s",
+        doc="a frame with the (sysid, compid, seq, msgid, checksum) of one seen this recently is a "
+            "duplicate: dropped and counted (\"duplicates\")")
 
     # --- commands, parameters, retries ----------------------------------------------------------
     command_timeout_s: float = param(1.0, lo=0.05, hi=30.0, unit="s",

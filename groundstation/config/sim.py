@@ -273,6 +273,9 @@ class LinkFaultKind(enum.StrEnum):
     parameters still flow (a stalled stream scheduler, a saturated radio)"""
     SILENT = "silent"
     """nothing in either direction (the radio is out of range)"""
+    HEARTBEAT = "heartbeat"
+    """the HEARTBEAT stops, everything else flows (its scheduler stalled; the ground station's
+    liveness counts every valid message, so this is no link loss)"""
 
 
 @dataclass(frozen=True)

@@ -36,7 +36,8 @@ class SafetyInputs:
     """since the last flow measurement that passed the quality checks"""
     telemetry_age_s: float
     """since the last attitude or IMU sample"""
-    heartbeat_age_s: float
+    message_age_s: float
+    """since the last valid message from the vehicle, of any type (the HEARTBEAT is one of them)"""
     clearance_m: float | None
     """estimated orthogonal clearance d (None when not estimated)"""
     lyapunov_excess: float | None
@@ -55,8 +56,8 @@ class SafetyLimits:
 def detect_failsafes(x: SafetyInputs, lim: SafetyLimits) -> list[tuple[FailsafeKind, str]]:
     """Every failsafe condition that holds now, with a human-readable reason."""
     out: list[tuple[FailsafeKind, str]] = []
-    if x.heartbeat_age_s > lim.link_lost_s:
-        out.append((FailsafeKind.LINK_LOST, f"no heartbeat for {x.heartbeat_age_s:.1f} s"))
+    if x.message_age_s > lim.link_lost_s:
+        out.append((FailsafeKind.LINK_LOST, f"nothing from the vehicle for {x.message_age_s:.1f} s"))
     if x.telemetry_age_s > lim.telemetry_stale_s:
         out.append((FailsafeKind.TELEMETRY_STALE, f"no attitude/IMU for {x.telemetry_age_s:.2f} s"))
     if x.frame_age_s > lim.video_stale_s:

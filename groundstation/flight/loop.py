@@ -339,6 +339,7 @@ class FlightApp:
                 [flight_log_check(self.flight_log.health(), self.cfg)])
         return Observations(
             t_s=t, status=self.link.status, heartbeat_age_s=health.heartbeat_age_s,
+            message_age_s=health.message_age_s,
             telemetry_age_s=t - tel.last_attitude_recv_s, frame_age_s=t - self.last_frame_recv_s,
             valid_flow_age_s=t - self.last_valid_flow_recv_s, height_m=tel.height_above_start_m,
             clearance_m=None if est is None else est.d_m,

@@ -116,8 +116,9 @@ def live_checks(report: PreflightReport, health: LinkHealth, video: VideoHealth,
     fps_req = 25.0
     vel_age = t_s - last_velocity_recv_s
     checks = [
-        Check("link", health.connected and health.heartbeat_age_s < cfg.failsafe.link_lost_s,
-              f"heartbeat {health.heartbeat_age_s:.1f} s ago"),
+        Check("link", health.connected and health.message_age_s < cfg.failsafe.link_lost_s,
+              f"last message {health.message_age_s:.1f} s ago, heartbeat "
+              f"{health.heartbeat_age_s:.1f} s ago"),
         Check("attitude rate", att >= need * att_req, f"{att:.1f} Hz (requested {att_req:g})"),
         Check("IMU rate", imu >= need * imu_req, f"{imu:.1f} Hz (requested {imu_req:g})"),
         Check("clock sync", health.clock_offset_s is not None,

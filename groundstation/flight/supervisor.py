@@ -126,7 +126,7 @@ class Supervisor:
         s = self.fsm.state
         st = obs.status
         fs = self.cfg.failsafe
-        link_up = obs.heartbeat_age_s <= fs.link_lost_s and st is not None
+        link_up = obs.message_age_s <= fs.link_lost_s and st is not None
 
         if s is FlightState.DISCONNECTED:
             if link_up:
@@ -137,7 +137,7 @@ class Supervisor:
                 # whatever we last sent may not have arrived: the vehicle's own GUID_TIMEOUT hold
                 # is in charge until the link returns, then LAND
                 self._failsafe(t, FailsafeKind.LINK_LOST, Reaction.STOP.value,
-                               f"no heartbeat for {obs.heartbeat_age_s:.1f} s")
+                               f"nothing from the vehicle for {obs.message_age_s:.1f} s")
                 self._land_after_link = True
                 self.fsm.go(t, FlightState.ABORTED, "link lost")
             elif s in (FlightState.CONNECTED, FlightState.READY):
@@ -344,7 +344,7 @@ class Supervisor:
             obs.frame_age_s,
             flow_age,
             obs.telemetry_age_s,
-            obs.heartbeat_age_s,
+            obs.message_age_s,
             obs.clearance_m if self.fsm.state is FlightState.FOLLOWING else None,
             excess,
         )

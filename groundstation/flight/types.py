@@ -46,6 +46,10 @@ class Observations:
     t_s: float
     status: VehicleStatus | None
     heartbeat_age_s: float
+    """since the vehicle's last HEARTBEAT (the mode and armed state in ``status``)"""
+    message_age_s: float
+    """since the last valid message from the vehicle, any type: the link is lost beyond
+    ``failsafe.link_lost_s``"""
     telemetry_age_s: float
     frame_age_s: float
     valid_flow_age_s: float

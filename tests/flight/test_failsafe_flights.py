@@ -48,6 +48,8 @@ class Case:
     reaction: Reaction
     watch_s: float = 1.0
     """how long the flight goes on after the expected failsafe"""
+    end_after_fault_s: float | None = None
+    """end the flight this long after the last fault began (a fault with no failsafe expected)"""
 
 
 CASES = [
@@ -84,6 +86,8 @@ class Flown:
     app: FlightApp
     tap: WireTap
     t_faults: list[tuple[FlightState, float]] = field(default_factory=list)
+    heartbeat_age_max_s: float = 0.0
+    """the oldest heartbeat seen after the first fault"""
 
 
 def _fly(case: Case) -> Flown:
@@ -99,6 +103,13 @@ def _fly(case: Case) -> Flown:
         if todo and app.fsm.state is todo[0].state and app.fsm.time_in_state(t) >= todo[0].after_s:
             f = todo.pop(0)
             flown.t_faults.append((app.fsm.state, sim.inject_fault(f.kind, f.duration_s)))
+        if flown.t_faults:
+            flown.heartbeat_age_max_s = max(flown.heartbeat_age_max_s,
+                                            app.link.health().heartbeat_age_s)
+            if case.end_after_fault_s is not None and not todo \
+                    and t > flown.t_faults[-1][1] + case.end_after_fault_s:
+                assert run.plan is not None
+                run.plan.step_name = PlanStep.DONE
         hit = [f for f in app.supervisor.failsafes if f.kind is case.expect]
         # a "stop commanding" reaction is followed until the link is back (its LAND then)
         t_back = (flown.t_faults[-1][1] + case.faults[-1].duration_s
@@ -158,3 +169,25 @@ def test_fault_in_each_state_gets_the_matrix_reaction_on_the_wire(case):
         assert land is None and not after and app.fsm.state is not FlightState.ABORTED
         assert [f.kind for f in app.supervisor.failsafes].count(case.expect) == 1
     assert not [f for f in app.supervisor.failsafes if f.kind is FailsafeKind.OUTPUT_GATE]
+
+
+def test_heartbeat_alone_stopping_is_no_link_loss():
+    """Only the vehicle's HEARTBEAT stops, 3 s (> link_lost_s), while FOLLOWING; every other
+    message flows (20 % loss costs two heartbeats in a row about once in 25 s). The link's
+    liveness is the newest valid message: no link_lost, the follow goes on commanded and the
+    flight completes; the heartbeat's age is what showed the gap."""
+    case = Case("following-heartbeat", ("flight.follow_time_s=20", "flight.settle_s=0.5"),
+                (Inject(FlightState.FOLLOWING, 0.3, "heartbeat", 3.0),), FailsafeKind.LINK_LOST,
+                Reaction.STOP, end_after_fault_s=3.2)
+    flown = _fly(case)
+    app, tap = flown.app, flown.tap
+    assert len(flown.t_faults) == 1, app.fsm.transitions
+    _, t_fault = flown.t_faults[0]
+    assert flown.heartbeat_age_max_s > app.cfg.failsafe.link_lost_s + 0.5
+    assert not [f for f in app.supervisor.failsafes if f.kind is FailsafeKind.LINK_LOST]
+    # commanded through the gap (20 Hz targets within its last second), following all along
+    gap = [m for m in tap.targets(t_fault + 2.0) if m.t_s < t_fault + 3.0]
+    assert len(gap) > 10, len(gap)
+    before_end = [tr for tr in app.fsm.transitions if tr.t_s <= t_fault + 3.0]
+    assert before_end[-1].new is FlightState.FOLLOWING, app.fsm.transitions[-3:]
+    assert FlightState.ABORTED not in [tr.new for tr in app.fsm.transitions]

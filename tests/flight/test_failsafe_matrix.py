@@ -79,7 +79,7 @@ def _fly_to(phase: Phase):
 def _fault(cfg, kind: FailsafeKind) -> dict[str, float]:
     f = cfg.failsafe
     if kind is FailsafeKind.LINK_LOST:
-        return {"heartbeat_age_s": f.link_lost_s + 0.1}
+        return {"message_age_s": f.link_lost_s + 0.1, "heartbeat_age_s": f.link_lost_s + 0.1}
     if kind is FailsafeKind.TELEMETRY_STALE:
         return {"telemetry_age_s": f.telemetry_stale_s + 0.01}
     if kind is FailsafeKind.VIDEO_STALE:

@@ -49,6 +49,7 @@ def obs(veh, t, **kw):
         t_s=t,
         status=veh.status(t),
         heartbeat_age_s=0.2,
+        message_age_s=0.02,
         telemetry_age_s=0.05,
         frame_age_s=0.04,
         valid_flow_age_s=0.04,
@@ -199,11 +200,28 @@ def test_lyapunov_rise_triggers_failsafe_after_grace(rig):
 def test_link_loss_aborts_and_lands_when_back(rig):
     cfg, fsm, veh, sup = rig
     t = fly_to_following(cfg, fsm, veh, sup)
-    assert sup.step(obs(veh, t, heartbeat_age_s=cfg.failsafe.link_lost_s + 0.1)) is CommandMode.NONE
+    lost = cfg.failsafe.link_lost_s + 0.1
+    assert sup.step(obs(veh, t, message_age_s=lost, heartbeat_age_s=lost)) is CommandMode.NONE
     assert fsm.state is FlightState.ABORTED and sup.failsafes[-1].kind is FailsafeKind.LINK_LOST
     sup.step(obs(veh, t + 3))
     veh.settle(t + 3)
     assert fsm.state is FlightState.LANDING and veh.mode is FlightMode.LAND
+
+
+def test_link_alive_on_any_message_while_heartbeats_are_lost(rig):
+    """Two heartbeats lost in a row (20 % loss: 4 % of the seconds) with the streams arriving: the
+    link is up; the heartbeat's age alone ends nothing."""
+    cfg, fsm, veh, sup = rig
+    t = fly_to_following(cfg, fsm, veh, sup)
+    old_hb = cfg.failsafe.link_lost_s + 1.0
+    assert sup.step(obs(veh, t, heartbeat_age_s=old_hb)) is CommandMode.FOLLOW
+    assert fsm.state is FlightState.FOLLOWING
+    assert not [f for f in sup.failsafes if f.kind is FailsafeKind.LINK_LOST]
+    # nothing valid for link_lost_s, though the last heartbeat is recent: lost
+    assert sup.step(obs(veh, t + 0.1, message_age_s=cfg.failsafe.link_lost_s + 0.05,
+                        heartbeat_age_s=0.5)) is CommandMode.NONE
+    assert sup.failsafes[-1].kind is FailsafeKind.LINK_LOST and "nothing from the vehicle" in \
+        sup.failsafes[-1].reason
 
 
 def test_gains_outside_region_refused_with_reason(rig):

@@ -95,3 +95,54 @@ def test_a_lone_far_jump_is_no_reboot():
             assert cs.stamp("IMU", t_v + 3600.0, t_r) is None  # an hour in the future
     assert cs.reboots == 0 and cs.synced and cs.offset == pytest.approx(50.0, abs=1e-3)
     assert cs.false_jumps == 10 * 2 + 8
+
+
+def test_a_stalled_vehicle_clock_is_a_step_not_a_reboot():
+    """The campaign's "reboot" under 20 % loss/duplication on a loaded machine: the simulator's
+    clock stood still 1.8 s (its runner stalled, then its schedule slipped), so the TIMESYNC
+    offset jumped by 1.8 s in two agreeing replies while the vehicle's time went on. A step:
+    the TIMESYNC estimate restarts (on the new offset), nothing else; the streams keep their
+    order. It was a reboot: every estimate and stream restarted mid-flight."""
+    cs = ClockSync(reboot_backjump_s=1.0)
+    for k in range(5):
+        exchange(cs, 100.0 + k, 50.0, 0.002, 0.002)
+    assert cs.stamp("ATTITUDE", 54.0, 104.01) is not None
+    # two replies lost, and meanwhile the vehicle's clock stood still for 1.8 s: from now on it
+    # is 1.8 s behind, its time still ahead of the last reply's
+    for k in range(3):
+        exchange(cs, 106.5 + k, 51.8, 0.002, 0.002)
+    assert cs.reboots == 0 and cs.clock_steps == 1 and cs.false_jumps == 1
+    assert cs.offset == pytest.approx(51.8, abs=1e-6)
+    # the stream's order is kept: its next sample is stamped with the new offset
+    t = cs.stamp("ATTITUDE", 56.9, 108.71)
+    assert t == pytest.approx(108.7, abs=1e-3) and cs.out_of_order == 0
+
+
+def test_a_clock_that_goes_back_is_still_a_reboot():
+    cs = ClockSync(reboot_backjump_s=1.0)
+    for k in range(5):
+        exchange(cs, 100.0 + k, 50.0, 0.002, 0.002)
+    exchange(cs, 110.0, 109.9, 0.002, 0.002)  # vehicle time 0.1 s: restarted
+    exchange(cs, 111.0, 109.9, 0.002, 0.002)
+    assert cs.reboots == 1 and cs.clock_steps == 0 and cs.offset == pytest.approx(109.9, abs=1e-6)
+
+
+def test_every_frame_twice_changes_nothing():
+    """Duplicated datagrams both ways: each TIMESYNC request answered twice (the second answer
+    matches no request left), each reply and each sample delivered twice. No jump, no reboot,
+    no sample out of order; the offset is the true one."""
+    cs = ClockSync(reboot_backjump_s=1.0)
+    t_v = 10.0
+    for k in range(40):
+        t_g = 100.0 + 0.25 * k
+        ts1 = cs.request(t_g)
+        tc1 = int(round((t_g + 0.001 - 90.0) * 1e9))
+        for tc in (tc1, tc1, tc1 + 50_000, tc1 + 50_000):  # two answers, each twice
+            cs.on_reply(tc, ts1, t_g + 0.002)
+        for _ in range(5):
+            t_v += 0.05
+            assert cs.stamp("ATTITUDE", t_v, t_v + 90.003) is not None
+            assert cs.stamp("ATTITUDE", t_v, t_v + 90.004) is not None  # its copy
+    assert cs.reboots == 0 and cs.clock_steps == 0 and cs.false_jumps == 0
+    assert cs.out_of_order == 0 and cs.stale_replies == 3 * 40
+    assert cs.offset == pytest.approx(90.0, abs=1e-4)

@@ -165,7 +165,8 @@ class EmulatorBase:
         self._periodic(t)
         if t + 1e-9 >= self._next_hb_s:
             self._next_hb_s = max(self._next_hb_s + 1.0, t + 0.5)
-            self.send_heartbeat()
+            if fault is not LinkFaultKind.HEARTBEAT:
+                self.send_heartbeat()
         due = self.ep.due(t)  # consumed in a telemetry fault too: the streams restart on schedule
         if fault is not LinkFaultKind.TELEMETRY:
             for mid in due:
