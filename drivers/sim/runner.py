@@ -149,16 +149,16 @@ class SimRunner:
                 emu.realtime_clock = None
 
     def realtime_now(self) -> float:
-        """Simulated time the wall clock says it is now (real-time mode) between two ticks: never
-        behind the world, never past its next tick, never back. When stepping falls behind, the
-        vehicle's clock is the world's (its telemetry's), not the wall's: answering TIMESYNC from
-        the wall ran that clock up to the lag ahead of the telemetry and, when the schedule then
-        slipped, back by as much, which the ground station took for a reboot."""
+        """Simulated time the wall clock says it is now (real-time mode): never behind the world,
+        never more than ``max_lag_s`` ahead of it, never back. Unbounded, a runner stalled on a
+        loaded machine (1.3 s seen) ran this clock, which answers TIMESYNC, that far ahead of the
+        telemetry's and, when the schedule then slipped, back by as much: the ground station took
+        it for a vehicle reboot."""
         t_w = float(self.world.t_s)
         if self._epoch_s is None:
             return t_w
         wall = (time.monotonic() - self._epoch_s) * self._speed
-        t = min(max(t_w, wall), t_w + float(self.world.dt_s))
+        t = min(max(t_w, wall), t_w + self.max_lag_s * self._speed)
         self._rt_last = max(self._rt_last, t)
         return self._rt_last
 

@@ -182,11 +182,17 @@ def test_pilot_takeover_reported_within_one_heartbeat(rig: Rig):
 
 def test_link_loss_reported_within_2s(rig: Rig):
     n = len(rig.events)
+    # alive: the newest valid message (the streams, ~100 a second) is younger than the 1 Hz
+    # heartbeat; both drivers report both ages
+    rig.poll()
+    h = rig.link.health()
+    assert h.message_age_s < 0.5 and h.message_age_s <= h.heartbeat_age_s + 1e-6, h
     rig.runner.stop()
     rig.transport.close()
     t_stop = time.monotonic()
     assert rig.wait(lambda: not rig.link.health().connected, 3.0, 0.02)
     assert time.monotonic() - t_stop <= 2.0
     assert any(e.kind is LinkEventKind.LINK_LOST for e in rig.events[n:] + rig.poll())
+    assert rig.link.health().message_age_s >= time.monotonic() - t_stop - 0.1  # nothing since
     with pytest.raises(LinkLost):
         rig.link.commands.arm(timeout_s=1.0)

@@ -85,9 +85,10 @@ def test_realtime_epoch_maps_world_time_to_the_monotonic_clock(cfg):
 
 def test_the_vehicle_clock_between_ticks_follows_the_world_through_a_stall(cfg):
     """The emulator answers TIMESYNC from ``realtime_now``. With the runner stalled (a loaded
-    machine: here its lock held 0.8 s), that clock stays at the world's next tick instead of the
-    wall's (it ran up to the stall ahead of the telemetry), and when the schedule then slips it
-    does not go back (it went back by the stall, which the ground station took for a reboot)."""
+    machine: here its lock held 0.8 s), that clock stays within ``max_lag_s`` of the world's
+    instead of running on with the wall (ahead of the telemetry by the stall), and when the
+    schedule then slips it does not go back (it went back by the stall, which the ground station
+    took for a reboot)."""
     w = World(cfg)
     r = SimRunner(w, None)
     r.start_realtime()
@@ -96,7 +97,7 @@ def test_the_vehicle_clock_between_ticks_follows_the_world_through_a_stall(cfg):
         with r.lock:  # the runner cannot step: the wall runs ahead of the world
             time.sleep(0.8)
             during = r.realtime_now()
-            assert w.t_s <= during <= w.t_s + w.dt_s + 1e-9, (during, w.t_s)
+            assert w.t_s <= during <= w.t_s + r.max_lag_s + 1e-9, (during, w.t_s)
         seen = [during]
         end = time.monotonic() + 0.5
         while time.monotonic() < end:  # the runner catches up or slips: never back
