@@ -85,6 +85,9 @@ class FailsafeConfig:
     )
     link_lost_s: float = param(2.0, lo=0.5, hi=30.0, unit="s",
                                doc="nothing valid from the vehicle (any message) this long: link lost")
+    heartbeat_stale_s: float = param(
+        3.0, lo=0.5, hi=60.0, unit="s",
+        doc="no HEARTBEAT this long while other messages arrive: an alarm (the mode is not seen)")
     d_min_m: float = param(0.3, lo=0.05, hi=100.0, unit="m", doc="smallest allowed estimated clearance")
     clearance_action: ClearanceAction = param(ClearanceAction.CLIMB, choices=tuple(ClearanceAction))
     climb_rate_mps: float = param(0.5, lo=0.1, hi=5.0, unit="m/s")

@@ -9,6 +9,7 @@ increase (eq. 16); a sustained rise above its running minimum means the assumpti
 from __future__ import annotations
 
 import enum
+import math
 from dataclasses import dataclass
 
 
@@ -25,6 +26,9 @@ class FailsafeKind(enum.Enum):
     """a target failed the output gate (core.gate): the driver sent the safe hold instead"""
     CONTACT = "contact"
     """the vehicle rests on the terrain while commanded (core.contact)"""
+    HEARTBEAT_STALE = "heartbeat_stale"
+    """no HEARTBEAT for a while, other messages arriving: the link is up, but the vehicle's mode
+    (the pilot's switch) and armed state are not seen; an alarm only"""
 
 
 @dataclass(frozen=True)
@@ -42,6 +46,8 @@ class SafetyInputs:
     """estimated orthogonal clearance d (None when not estimated)"""
     lyapunov_excess: float | None
     """L − min L since engage, in units of kP |v*x| (None outside the grace period / not following)"""
+    heartbeat_age_s: float = 0.0
+    """since the last HEARTBEAT"""
 
 
 @dataclass(frozen=True)
@@ -51,6 +57,7 @@ class SafetyLimits:
     link_lost_s: float
     d_min_m: float
     lyapunov_rise_tol: float
+    heartbeat_stale_s: float = math.inf
 
 
 def detect_failsafes(x: SafetyInputs, lim: SafetyLimits) -> list[tuple[FailsafeKind, str]]:
@@ -58,6 +65,10 @@ def detect_failsafes(x: SafetyInputs, lim: SafetyLimits) -> list[tuple[FailsafeK
     out: list[tuple[FailsafeKind, str]] = []
     if x.message_age_s > lim.link_lost_s:
         out.append((FailsafeKind.LINK_LOST, f"nothing from the vehicle for {x.message_age_s:.1f} s"))
+    elif x.heartbeat_age_s > lim.heartbeat_stale_s:
+        out.append((FailsafeKind.HEARTBEAT_STALE,
+                    f"no heartbeat for {x.heartbeat_age_s:.1f} s (other messages arrive): the "
+                    f"vehicle's mode and armed state are not seen"))
     if x.telemetry_age_s > lim.telemetry_stale_s:
         out.append((FailsafeKind.TELEMETRY_STALE, f"no attitude/IMU for {x.telemetry_age_s:.2f} s"))
     if x.frame_age_s > lim.video_stale_s:

@@ -198,6 +198,8 @@ class Supervisor:
 
         # airborne: the failsafe matrix (policy.py), then each state's own rules
         found = dict(detect_failsafes(self._safety_inputs(obs), self._limits()))
+        if FailsafeKind.HEARTBEAT_STALE in found:  # in every airborne state: an alarm only
+            self._alarm(t, FailsafeKind.HEARTBEAT_STALE, found[FailsafeKind.HEARTBEAT_STALE])
         acted = self._apply_matrix(t, s, found)
         if acted is not None:
             return acted
@@ -347,12 +349,14 @@ class Supervisor:
             obs.message_age_s,
             obs.clearance_m if self.fsm.state is FlightState.FOLLOWING else None,
             excess,
+            obs.heartbeat_age_s,
         )
 
     def _limits(self) -> SafetyLimits:
         f = self.cfg.failsafe
         return SafetyLimits(
-            f.video_stale_s, f.telemetry_stale_s, f.link_lost_s, f.d_min_m, f.lyapunov_rise_tol
+            f.video_stale_s, f.telemetry_stale_s, f.link_lost_s, f.d_min_m, f.lyapunov_rise_tol,
+            f.heartbeat_stale_s,
         )
 
     def _pilot_override(self, st: VehicleStatus, t: float) -> bool:

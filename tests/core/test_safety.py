@@ -30,3 +30,15 @@ def test_streams_stopped_with_messages_flowing_is_telemetry_stale_not_link_lost(
     assert kinds(inputs(0.9, telemetry_age_s=0.6)) == [FailsafeKind.TELEMETRY_STALE]
     assert kinds(inputs(2.5, telemetry_age_s=2.5)) == [FailsafeKind.LINK_LOST,
                                                        FailsafeKind.TELEMETRY_STALE]
+
+
+def test_an_old_heartbeat_with_messages_arriving_is_heartbeat_stale_only():
+    lim = SafetyLimits(0.3, 0.5, 2.0, 0.3, 0.5, heartbeat_stale_s=3.0)
+    x = SafetyInputs(10.0, 0.04, 0.04, 0.02, 0.01, None, None, heartbeat_age_s=3.2)
+    found = detect_failsafes(x, lim)
+    assert [k for k, _ in found] == [FailsafeKind.HEARTBEAT_STALE]
+    assert "mode and armed state are not seen" in found[0][1]
+    assert detect_failsafes(SafetyInputs(10.0, 0.04, 0.04, 0.02, 0.01, None, None, 2.9), lim) == []
+    # nothing at all: the link is lost, which says it all
+    lost = SafetyInputs(10.0, 0.04, 0.04, 0.02, 2.5, None, None, heartbeat_age_s=3.2)
+    assert [k for k, _ in detect_failsafes(lost, lim)] == [FailsafeKind.LINK_LOST]

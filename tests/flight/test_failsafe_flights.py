@@ -185,6 +185,8 @@ def test_heartbeat_alone_stopping_is_no_link_loss():
     _, t_fault = flown.t_faults[0]
     assert flown.heartbeat_age_max_s > app.cfg.failsafe.link_lost_s + 0.5
     assert not [f for f in app.supervisor.failsafes if f.kind is FailsafeKind.LINK_LOST]
+    stale = [f for f in app.supervisor.failsafes if f.kind is FailsafeKind.HEARTBEAT_STALE]
+    assert len(stale) == 1 and stale[0].alarm, app.supervisor.failsafes  # the mode was not seen
     # commanded through the gap (20 Hz targets within its last second), following all along
     gap = [m for m in tap.targets(t_fault + 2.0) if m.t_s < t_fault + 3.0]
     assert len(gap) > 10, len(gap)

@@ -213,10 +213,17 @@ def test_link_alive_on_any_message_while_heartbeats_are_lost(rig):
     link is up; the heartbeat's age alone ends nothing."""
     cfg, fsm, veh, sup = rig
     t = fly_to_following(cfg, fsm, veh, sup)
-    old_hb = cfg.failsafe.link_lost_s + 1.0
+    old_hb = cfg.failsafe.link_lost_s + 0.5
     assert sup.step(obs(veh, t, heartbeat_age_s=old_hb)) is CommandMode.FOLLOW
     assert fsm.state is FlightState.FOLLOWING
     assert not [f for f in sup.failsafes if f.kind is FailsafeKind.LINK_LOST]
+    # beyond heartbeat_stale_s (3 s): an alarm, once (the mode is not seen), the follow goes on
+    n = len(sup.failsafes)
+    for k in range(3):
+        stale = cfg.failsafe.heartbeat_stale_s + 0.1 * (k + 1)
+        assert sup.step(obs(veh, t + 0.05 * k, heartbeat_age_s=stale)) is CommandMode.FOLLOW
+    new = sup.failsafes[n:]
+    assert [(f.kind, f.alarm) for f in new] == [(FailsafeKind.HEARTBEAT_STALE, True)], new
     # nothing valid for link_lost_s, though the last heartbeat is recent: lost
     assert sup.step(obs(veh, t + 0.1, message_age_s=cfg.failsafe.link_lost_s + 0.05,
                         heartbeat_age_s=0.5)) is CommandMode.NONE
