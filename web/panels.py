@@ -138,12 +138,14 @@ def link_html(s: AppSnapshot) -> str:
             f"<span style='color:{hb_colour}'>{_age(h.heartbeat_age_s)} ago</span>"
             + ("" if h.connected else f" {badge('LINK DOWN', RED)}"),
         ),
+        ("last message", _age(h.message_age_s) + " ago"),
         ("rates (Hz)", f"<small>{rates}</small>"),
         ("round trip", _num(None if h.rtt_s is None else h.rtt_s * 1e3, ".1f", "ms")),
         ("clock offset", _num(h.clock_offset_s, ".4f", "s")),
         (
             "messages",
-            f"{h.messages_received} ({h.invalid_messages} invalid, {h.bad_bytes} bad bytes)",
+            f"{h.messages_received} ({h.invalid_messages} invalid, {h.bad_bytes} bad bytes, "
+            f"{h.counters.get('duplicates', 0)} duplicates)",
         ),
         ("targets sent", str(h.targets_sent)),
     ]
