@@ -60,7 +60,9 @@ class PreflightReport:
 
 def _param(link: VehicleLink, name: str) -> float | None:
     try:
-        return float(link.params.get(name))
+        # as long as prepare_attitude_control's reads: 3 s (3 requests) failed ANGLE_MAX under
+        # 20 % loss each way (a request and its answer get through 64 % of the time)
+        return float(link.params.get(name, timeout_s=10.0))
     except (LinkError, TimeoutError, KeyError, ValueError) as exc:
         log.warning("parameter %s: %s", name, exc)
         return None
