@@ -62,8 +62,9 @@ class DatagramTransport(ByteTransport, Protocol):
     """A transport that knows who sent each datagram (UDP): the link uses it to refuse messages
     carrying the vehicle's ids from another address."""
 
-    def read_datagrams(self) -> list[tuple[tuple[str, int], bytes]]:
-        """Every datagram waiting now with its source address, in arrival order."""
+    def read_datagrams(self, limit: int = 256) -> list[tuple[tuple[str, int], bytes]]:
+        """The datagrams waiting now (at most ``limit``) with their source addresses, in arrival
+        order."""
         ...
 
 
@@ -139,12 +140,12 @@ class UdpTransport:
     def read(self) -> bytes:
         return b"".join(d for _, d in self.read_datagrams())
 
-    def read_datagrams(self) -> list[tuple[tuple[str, int], bytes]]:
+    def read_datagrams(self, limit: int = 256) -> list[tuple[tuple[str, int], bytes]]:
         if self._closed:
             return []
         self._reads += 1
         chunks: list[tuple[tuple[str, int], bytes]] = []
-        for _ in range(256):
+        for _ in range(max(1, limit)):
             try:
                 data, addr = self._sock.recvfrom(UDP_MAX)
             except (BlockingIOError, InterruptedError):

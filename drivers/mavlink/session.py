@@ -18,8 +18,10 @@ then on nothing switches it: another autopilot's HEARTBEAT is counted (``second_
 reported once as a ``SECOND_AUTOPILOT`` event and listed in :attr:`MavlinkSession.other_autopilots`
 (the pre-flight check fails on it), and a message with the vehicle's ids from another address is
 refused and counted (``spoofed_source``; a HEARTBEAT also raises ``SPOOFED_HEARTBEAT`` once per
-address). With signing on (:meth:`MavlinkSession.enable_signing`) the codec refuses everything not
-signed with the key, so a spoofer on the vehicle's own address is refused too.
+address). Only the first :data:`LISTED_MAX` of either are listed and logged: a flood of forged ids
+is counted, not a log line and an event each. With signing on
+(:meth:`MavlinkSession.enable_signing`) the codec refuses everything not signed with the key, so a
+spoofer on the vehicle's own address is refused too.
 
 The parts of a driver (its commands, its parameters, the link itself) :meth:`register` a handler for
 the message types they own (COMMAND_ACK, PARAM_VALUE, ...): one handler per type, called from the
@@ -66,6 +68,11 @@ from groundstation.ports import (
 log = logging.getLogger(__name__)
 
 IMU_NAMES = ("HIGHRES_IMU", "SCALED_IMU", "RAW_IMU")
+SERVICE_BATCH = 64
+"""datagrams one :meth:`MavlinkSession.service` reads at most (the rest waits in the socket)"""
+LISTED_MAX = 16
+"""other autopilots (and spoofing addresses) listed, logged and reported as an event, each once;
+beyond, they are only counted (``second_autopilot``, ``spoofed_source``)"""
 RAW_CAPACITY = 10000
 """raw messages kept for :meth:`MavlinkSession.take_messages` (about 20 s of a busy link)"""
 
@@ -86,6 +93,10 @@ class MavlinkSession:
                  on_reboot: Callable[[float], None] | None = None,
                  raw_capacity: int = RAW_CAPACITY):
         self.transport = transport
+        self._datagrams: DatagramTransport | None = (
+            transport if isinstance(transport, DatagramTransport) else None)
+        """the transport when it knows datagrams (UDP); checked once: an isinstance against a
+        runtime Protocol costs tens of microseconds, per service() call it was"""
         self.clock = clock
         self.cfg = cfg
         self.threaded = threaded
@@ -113,6 +124,8 @@ class MavlinkSession:
         self.last_hb_s: float | None = None
         self.connected = False
         self.messages_received = 0
+        self.datagrams_read = 0
+        """datagrams read from a datagram transport (UDP), whatever they held"""
         self.latest_attitude: AttitudeSample | None = None
         self.bounds = SensorBounds()
         """physical bounds: samples beyond them are dropped and counted ("implausible")"""
@@ -215,24 +228,31 @@ class MavlinkSession:
     # --- receiving ----------------------------------------------------------------------------
 
     def service(self) -> None:
-        """Read what arrived, handle it, then the periodic duties (heartbeat, TIMESYNC,
-        liveness)."""
+        """Read what arrived (at most :data:`SERVICE_BATCH` datagrams), handle it, then the
+        periodic duties (heartbeat, TIMESYNC, liveness).
+
+        The session lock is taken per datagram, not for the whole batch: under a flood (10^5
+        mutated frames) a batch costs tens of milliseconds, and the flight loop's ``poll()`` and
+        ``health()`` would wait for all of it (bench_faults.py, "100000 mutated frames"). What is
+        not read now stays in the socket for the next call."""
         batches: list[tuple[Address | None, list[MAVLinkMessage]]]
-        if isinstance(self.transport, DatagramTransport):
-            grams = self.transport.read_datagrams()
+        if self._datagrams is not None:
+            grams = self._datagrams.read_datagrams(SERVICE_BATCH)
+            self.datagrams_read += len(grams)
             now = self.clock.now()
             batches = [(addr, self.codec.decode_datagram(d)) for addr, d in grams]
         else:
             data = self.transport.read()
             now = self.clock.now()
             batches = [(None, self.codec.decode(data))] if data else []
-        if batches:
-            with self.lock:
-                for addr, msgs in batches:
+        for addr, msgs in batches:
+            if msgs:
+                with self.lock:
                     for m in msgs:
                         self._dispatch(m, now, addr)
-                self.changed.notify_all()
         with self.lock:
+            if batches:
+                self.changed.notify_all()
             self._periodic(now)
 
     def _dispatch(self, m: MAVLinkMessage, t: float, addr: Address | None = None) -> None:
@@ -293,8 +313,8 @@ class MavlinkSession:
     def _second_autopilot(self, m: MAVLinkMessage, src: int, comp: int, addr: Address | None,
                           t: float) -> None:
         self.counters["second_autopilot"] += 1
-        if (src, comp) in self.other_autopilots:
-            return
+        if (src, comp) in self.other_autopilots or len(self.other_autopilots) >= LISTED_MAX:
+            return  # counted; a flood of forged ids must not cost a log line and an event each
         where = "" if addr is None else f" from {addr[0]}:{addr[1]}"
         text = f"sysid {src} compid {comp} (autopilot {int(m.autopilot)}, type {int(m.type)}){where}"
         self.other_autopilots[(src, comp)] = text
@@ -304,7 +324,7 @@ class MavlinkSession:
 
     def _spoofed(self, kind: str, addr: Address, t: float) -> None:
         self.counters["spoofed_source"] += 1
-        if kind != "HEARTBEAT" or addr in self._spoof_sources:
+        if kind != "HEARTBEAT" or addr in self._spoof_sources or len(self._spoof_sources) >= LISTED_MAX:
             return
         self._spoof_sources.add(addr)
         va = self.vehicle_address

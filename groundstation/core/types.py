@@ -23,7 +23,8 @@ def as_vector(name: str, value: object, shape: tuple[int, ...]) -> Arr:
     if a.shape != shape:
         raise ValueError(f"{name}: expected shape {shape}, got {a.shape}")
     if not np.all(np.isfinite(a)):
-        raise ValueError(f"{name}: non-finite value {a!r}")
+        # the values as a list: numpy's repr costs ~0.4 ms, per message of a flood of NaNs
+        raise ValueError(f"{name}: non-finite value {a.tolist()}")
     a.setflags(write=False)
     return a
 
