@@ -1,16 +1,18 @@
 """A lockstep form of the UDP fault proxy's mutation flood: wraps the ground station's end of the
 in-memory pipe to the simulated vehicle and, after each genuine frame it reads, adds mutated
 copies of it (:class:`drivers.faults.mutate.Mutator`: bit flips, truncation, wrong CRC, wrong ids,
-absurd values) at ``rate_hz`` of the injected (simulated) clock. Deterministic: same seed, same
-flood, same flight."""
+absurd values) at ``rate_hz`` of the injected (simulated) clock; every attitude target the ground
+station writes is checked against the output gate's promise, as the proxy does. Deterministic:
+same seed, same flood, same flight."""
 
 from __future__ import annotations
 
+import math
 from collections import Counter
 from collections.abc import Callable, Iterator
 
-from drivers.faults.mutate import Mutator
-from drivers.mavlink.codec import mav
+from drivers.faults.mutate import Mutator, target_violations
+from drivers.mavlink.codec import MavCodec, mav
 from drivers.transport import PipeEnd
 
 
@@ -29,13 +31,19 @@ def frames(data: bytes) -> Iterator[bytes]:
 class MutatingEnd:
     """The ground's pipe end with a flood of mutated frames mixed into what it reads."""
 
-    def __init__(self, inner: PipeEnd, now: Callable[[], float], rate_hz: float, seed: int = 0) -> None:
+    def __init__(self, inner: PipeEnd, now: Callable[[], float], rate_hz: float, seed: int = 0,
+                 tilt_max_deg: float = 25.0) -> None:
         self.inner = inner
         self.now = now
         self.rate_hz = rate_hz
         self.mutator = Mutator(seed)
         self.injected: Counter[str] = Counter()
         self._t0: float | None = None
+        self.tilt_max_rad = math.radians(tilt_max_deg)
+        self._check = MavCodec(255, 0)
+        self.targets = 0
+        self.invalid_targets: list[tuple[str, ...]] = []
+        """what the ground station wrote: every SET_ATTITUDE_TARGET checked (the output gate)"""
         self.active = True
         """False: a plain pipe end (the flood waits, e.g. until the vehicle is armed)"""
 
@@ -61,6 +69,12 @@ class MutatingEnd:
         return bytes(out)
 
     def write(self, data: bytes) -> None:
+        for m in self._check.decode(data):
+            if m.get_type() == "SET_ATTITUDE_TARGET":
+                self.targets += 1
+                v = target_violations(m, self.tilt_max_rad)
+                if v:
+                    self.invalid_targets.append(v)
         self.inner.write(data)
 
     def wait(self, timeout_s: float) -> bool:
