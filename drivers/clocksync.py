@@ -49,8 +49,9 @@ class ClockSync:
         self._last_t: dict[str, float] = {}
         self._pending: dict[int, float] = {}
         self._reboot_candidate: tuple[float, float] | None = None
-        self._jump_candidate: float | None = None
-        """offset of a TIMESYNC reply far from the estimate, waiting for a second one"""
+        self._jump_candidate: tuple[float, float] | None = None
+        """(offset, vehicle time) of a TIMESYNC reply far from the estimate, waiting for a second
+        one"""
         """(vehicle time, ground receive time) of a sample far back, waiting for a second one"""
         self._offset: float | None = None
         self._rtt: float | None = None
@@ -84,10 +85,13 @@ class ClockSync:
         t_vehicle = tc1_ns * 1e-9
         offset = 0.5 * (t_sent + t_recv_s) - t_vehicle
         if self._offset is not None and abs(offset - self._offset) > self._backjump + rtt:
-            # the vehicle clock jumped (a reboot, or a replaced vehicle) if the next reply agrees;
-            # else this one was a bad frame that happened to answer our request
-            cand, self._jump_candidate = self._jump_candidate, offset
-            if cand is None or abs(offset - cand) > self._backjump + rtt:
+            # the vehicle clock jumped (a reboot, or a replaced vehicle) if the next reply agrees
+            # and its vehicle time advanced; else this one was a bad frame that happened to answer
+            # our request (two forged replies with one absurd tc1, a second apart, agree on the
+            # offset within the tolerance too: the 100000-mutated-frames flood once made a
+            # "reboot" of them when the kernel dropped both genuine replies)
+            cand, self._jump_candidate = self._jump_candidate, (offset, t_vehicle)
+            if cand is None or abs(offset - cand[0]) > self._backjump + rtt or t_vehicle <= cand[1]:
                 self.false_jumps += 1
                 return False
             self._restart()

@@ -67,6 +67,20 @@ def test_timesync_detects_a_clock_jump_and_ignores_foreign_replies():
     assert cs.reboots == 1 and cs.offset == pytest.approx(80.0, abs=1e-6)
 
 
+def test_forged_timesync_replies_with_one_absurd_time_make_no_reboot():
+    """Two forged copies (valid CRC, tc1 = int64 max) answering two of our requests a second apart
+    (the flood's genuine replies lost in the kernel): their offsets agree within the tolerance, but
+    the vehicle time did not advance between them: no reboot, the offset stays."""
+    cs = ClockSync()
+    exchange(cs, 60.0, 50.0, 0.001, 0.001)
+    for t in (61.0, 62.0, 63.0):
+        ts1 = cs.request(t)
+        assert not cs.on_reply(2**63 - 1, ts1, t + 0.002)
+    assert cs.reboots == 0 and cs.false_jumps == 3 and cs.offset == pytest.approx(50.0, abs=1e-6)
+    exchange(cs, 64.0, 50.0, 0.001, 0.001)  # the genuine ones still count
+    assert cs.reboots == 0 and cs.stale_replies == 0
+
+
 def test_rate_meter():
     m = RateMeter(window_s=3.0)
     for k in range(100):
