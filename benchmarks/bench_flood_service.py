@@ -6,7 +6,9 @@ A session locked on a vehicle (sysid 1) receives, per kind, 2000 datagrams made 
 campaign's mutator (drivers/faults/mutate.py) from a mix of genuine telemetry frames (ATTITUDE,
 HIGHRES_IMU, LOCAL_POSITION_NED, GLOBAL_POSITION_INT, TIMESYNC, SYS_STATUS, EXTENDED_SYS_STATE);
 it is serviced until the socket is empty. Prints the reader's CPU time (thread time) per datagram,
-the most datagrams one ``service()`` call read, the longest one call took, and what was counted.
+the longest ``service()`` call, the longest the session lock was held in one go (what the flight
+loop's ``poll()`` and ``health()`` may wait), the most datagrams one call read, and what was
+counted.
 
     python benchmarks/bench_flood_service.py
 """
@@ -17,6 +19,7 @@ import socket
 import sys
 import time
 from pathlib import Path
+from typing import Any
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
@@ -28,6 +31,31 @@ from drivers.transport import UdpTransport  # noqa: E402
 from groundstation.config import load_config  # noqa: E402
 
 N = 2000
+
+
+class TimedLock:
+    """The session lock, timed from the outermost acquire to its release (this benchmark is
+    single-threaded), in the reader's CPU time (thread time: free of this busy machine's
+    preemptions): how long the flight loop's poll() or health() could wait for it."""
+
+    def __init__(self, inner: Any) -> None:
+        self.inner = inner
+        self.depth = 0
+        self.t0 = 0.0
+        self.longest = 0.0
+
+    def __enter__(self) -> TimedLock:
+        self.inner.acquire()
+        self.depth += 1
+        if self.depth == 1:
+            self.t0 = time.thread_time()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.depth -= 1
+        if self.depth == 0:
+            self.longest = max(self.longest, time.thread_time() - self.t0)
+        self.inner.release()
 
 
 def genuine(vehicle: MavCodec, k: int) -> bytes:
@@ -58,6 +86,8 @@ def run(kind: str | None, seed: int) -> dict[str, float]:
     time.sleep(0.01)
     s.service()
     assert s.first_heartbeat is not None
+    lock = TimedLock(s.lock)
+    s.lock = lock  # type: ignore[assignment]
     mut = Mutator(seed)
     grams: list[bytes] = []
     k = 0
@@ -94,6 +124,7 @@ def run(kind: str | None, seed: int) -> dict[str, float]:
     ground.close()
     c = s.counters
     return {"us": cpu / len(grams) * 1e6, "longest_ms": longest * 1e3, "most": most,
+            "lock_ms": lock.longest * 1e3,
             "read": (s.datagrams_read - datagrams0) if hasattr(s, "datagrams_read") else -1,
             "counted": s.codec.bad_frames + s.codec.unknown + s.codec.decoded - 1,
             "events": sum(1 for x in s.samples if type(x).__name__ == "LinkEvent"),
@@ -103,11 +134,11 @@ def run(kind: str | None, seed: int) -> dict[str, float]:
 
 def main() -> None:
     print(f"{'datagrams':<12} {'n':>5} {'reader CPU µs each':>19} {'longest service()':>18} "
-          f"{'most per call':>14} {'frames counted':>15} {'link events':>12}")
+          f"{'longest lock hold (CPU)':>24} {'most per call':>14} {'frames counted':>15} {'link events':>12}")
     for kind in (None, *KINDS):
         r = run(kind, seed=1)
         print(f"{kind or 'valid':<12} {N:>5} {r['us']:>19.1f} {r['longest_ms']:>15.1f} ms "
-              f"{r['most']:>14} {r['counted']:>15} {r['events']:>12}")
+              f"{r['lock_ms']:>21.2f} ms {r['most']:>14} {r['counted']:>15} {r['events']:>12}")
 
 
 if __name__ == "__main__":
