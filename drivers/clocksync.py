@@ -92,10 +92,13 @@ class ClockSync:
         t_vehicle = tc1_ns * 1e-9
         offset = 0.5 * (t_sent + t_recv_s) - t_vehicle
         if self._offset is not None and abs(offset - self._offset) > self._backjump + rtt:
-            # the vehicle clock jumped (a reboot, or a replaced vehicle) if the next reply agrees;
-            # else this one was a bad frame that happened to answer our request
+            # the vehicle clock jumped (a reboot, or a replaced vehicle) if the next reply agrees
+            # and its vehicle time advanced; else this one was a bad frame that happened to answer
+            # our request (two forged replies with one absurd tc1, a second apart, agree on the
+            # offset within the tolerance too: the 100000-mutated-frames flood once made a
+            # "reboot" of them when the kernel dropped both genuine replies)
             cand, self._jump_candidate = self._jump_candidate, (offset, t_vehicle)
-            if cand is None or abs(offset - cand[0]) > self._backjump + rtt:
+            if cand is None or abs(offset - cand[0]) > self._backjump + rtt or t_vehicle <= cand[1]:
                 self.false_jumps += 1
                 return False
             if self._last_tc1_s is not None and cand[1] >= self._last_tc1_s:
