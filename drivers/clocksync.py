@@ -9,6 +9,14 @@ Two sources, best first:
    reply received at ``t_r``: ``rtt = t_r - ts1`` and, assuming symmetric delays, ``offset = (ts1 +
    t_r)/2 - tc1``. Of the last ``window`` samples the lowest-RTT ones carry the least queueing
    jitter; the offset is the median of the samples within 20 % (+0.2 ms) of the best RTT.
+   Every reply bounds the true offset to ``offset ± rtt/2`` (the vehicle read its clock between
+   our send and our receive), so a reply whose bound is disjoint from the estimate's (by more than
+   ``STEP_MARGIN_S``) proves that the vehicle's clock stepped: the older replies that disagree with
+   it are dropped and the estimate follows at once (``steps`` counts it). Kept, the lowest-RTT old
+   replies held the old offset for up to ``window`` replies: a simulator that fell behind real time
+   (its clock a quarter-second behind at each slip) had its attitude stamped 0.3-1.8 s in the past
+   and the flow went ``no_attitude`` (issue 14 §6). A jump beyond ``reboot_backjump_s`` is a reboot
+   (below).
 2. Before the first reply: the lower envelope of ``t_recv - t_vehicle`` over recent telemetry
    (the fastest message bounds the transport delay), so ``t_meas <= t_recv`` always.
 
@@ -37,6 +45,10 @@ class TimesyncSample:
     t_recv_s: float
 
 
+STEP_MARGIN_S = 1e-3
+"""two TIMESYNC bounds this far apart disagree (a real clock drifts ~0.05 ms/s; replies come ~1 Hz)"""
+
+
 class ClockSync:
     def __init__(self, window: int = 16, reboot_backjump_s: float = 1.0,
                  passive_window: int = 200, max_rtt_s: float = 1.0):
@@ -59,6 +71,8 @@ class ClockSync:
         self.future_clamped = 0
         self.stale_replies = 0
         self.false_jumps = 0
+        self.steps = 0
+        """TIMESYNC replies that proved a clock step smaller than a reboot (the estimate followed)"""
 
     # --- TIMESYNC -----------------------------------------------------------------------------
 
@@ -94,9 +108,21 @@ class ClockSync:
             self.reboots += 1
         else:
             self._jump_candidate = None
+            # the estimate is the median of replies up to 20 % (+0.2 ms) above the best RTT
+            if self._offset is not None and self._rtt is not None and not self._agrees(
+                    offset, rtt, self._offset, self._rtt * 1.2 + 2e-4):
+                kept = [s for s in self._samples if self._agrees(offset, rtt, s.offset_s, s.rtt_s)]
+                self._samples.clear()
+                self._samples.extend(kept)
+                self.steps += 1
         self._samples.append(TimesyncSample(offset, rtt, t_recv_s))
         self._update()
         return True
+
+    @staticmethod
+    def _agrees(offset_a: float, rtt_a: float, offset_b: float, rtt_b: float) -> bool:
+        """True when the bounds ``offset ± rtt/2`` of two replies meet (within the margin)."""
+        return abs(offset_a - offset_b) <= 0.5 * (rtt_a + rtt_b) + STEP_MARGIN_S
 
     def _update(self) -> None:
         if not self._samples:

@@ -7,7 +7,12 @@
 - Real time: :meth:`SimRunner.start_realtime` starts one thread that keeps ``world.t_s`` on the
   monotonic clock (``t_wall = realtime_epoch_s + t_s / speed``), sleeping between ticks. When the
   machine cannot keep up by more than ``max_lag_s`` the schedule slips (counted), rather than
-  running a burst of ticks faster than real time.
+  running a burst of ticks faster than real time. The world then stood still for the slip, but the
+  vehicle's clock must not: a real autopilot's clock never stops, and a clock that fell behind the
+  wall clock by every slip put the autopilot's time stamps that far into the past on the ground
+  (issue 14 §6: 0.3 s and more on two busy cores, the flow went ``no_attitude``). The emulator's
+  ``clock_slip_s`` gets the slips' total, which its reported clock adds: a stall is the gap in the
+  stream it really is, not a step of the vehicle's clock.
 
 ``runner.lock`` is held while stepping: hold it to read the world from another thread.
 """
@@ -39,6 +44,8 @@ class SimRunner:
         self.max_lag_s = 0.25
         self.lag_s = 0.0
         """real time: how far the world was behind the wall clock at the last tick"""
+        self.slipped_s = 0.0
+        """real time: the simulated time the slips gave up, in total"""
         self.error: BaseException | None = None
         self._thread: threading.Thread | None = None
         self._stop = threading.Event()
@@ -127,6 +134,9 @@ class SimRunner:
                     self.slips += 1
                     with self.lock:
                         self._epoch_s = now - w.t_s / self._speed
+                        self.slipped_s += lag
+                        if emu is not None and hasattr(emu, "clock_slip_s"):
+                            emu.clock_slip_s = self.slipped_s
                     log.debug("sim runner slipped %.3f s", lag)
                     continue
                 n = int(lag / w.dt_s + 1e-9)  # floor: the world never runs ahead of the wall clock

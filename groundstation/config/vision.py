@@ -29,6 +29,9 @@ class VideoConfig:
                                  doc="the camera's nominal frame rate (paper: 25 Hz)")
     smooth_timestamps: bool = param(True, doc="remove the arrival jitter from the frame times "
                                               "(fit of a fixed frame rate; core/frameclock.py)")
+    attitude_wait_s: float = param(0.5, lo=0.0, hi=2.0, unit="s",
+                                   doc="a frame whose capture time the attitude has not reached "
+                                       "waits this long at most for it (0 = never waits)")
     latency_max_s: float = param(0.4, lo=0.02, hi=2.0, unit="s",
                                  doc="largest latency the online estimator searches")
     latency_window_s: float = param(20.0, lo=2.0, hi=300.0, unit="s",

@@ -23,6 +23,7 @@ import logging
 import queue
 import threading
 import time
+from collections import deque
 from dataclasses import dataclass, field
 
 from groundstation.config import Config
@@ -63,12 +64,17 @@ from groundstation.ports import (
 
 log = logging.getLogger(__name__)
 
+HELD_POLL_S = 0.01
+"""while frames wait for the attitude, the loop drains the link this often"""
+
 
 @dataclass
 class LoopStats:
     loop_ms: list[float] = field(default_factory=list)
     frames_processed: int = 0
     frames_skipped: int = 0
+    frames_held: int = 0
+    """frames that waited for the attitude at their capture time (VisionChain.attitude_pending)"""
     commands_sent: int = 0
 
 
@@ -111,6 +117,11 @@ class FlightApp:
         self._stop = threading.Event()
         self._threads: list[threading.Thread] = []
         self._last_seq = -1
+        self._pending: deque[VideoFrame] = deque(
+            maxlen=int(cfg.video.attitude_wait_s * cfg.video.frame_rate_hz) + 2)
+        """frames received, not processed yet, waiting for the attitude at their capture time
+        (a full queue drops its oldest)"""
+        self._newest_seq = -1
         self._last_cmd_t = -1e9
         self._last_mode = CommandMode.NONE
         self._snapshot: AppSnapshot | None = None
@@ -204,8 +215,10 @@ class FlightApp:
         video_lost = False
         while not self._stop.is_set():
             frame: VideoFrame | None
+            # frames waiting for the attitude: drain the link often, the next frames queue behind
+            wait = min(HELD_POLL_S, self._wait_s(period)) if self._pending else self._wait_s(period)
             try:
-                frame = self.video.wait(self._last_seq, self._wait_s(period))
+                frame = self.video.wait(self._newest_seq, wait)
                 video_lost = False
             except VideoLost as exc:  # the loop goes on: the video failsafe acts on the stale video
                 if not video_lost:
@@ -213,11 +226,14 @@ class FlightApp:
                 video_lost = True
                 frame = None
                 self._stop.wait(period)
-            try:
-                self.tick(frame)
-            except Exception:
-                log.exception("flight loop iteration failed")  # never die mid-flight
-                time.sleep(0.01)
+            self._tick_safely(frame)
+
+    def _tick_safely(self, frame: VideoFrame | None) -> None:
+        try:
+            self.tick(frame)
+        except Exception:
+            log.exception("flight loop iteration failed")  # never die mid-flight
+            time.sleep(0.01)
 
     def _wait_s(self, period: float) -> float:
         """How long the loop may wait for a frame: one command period at most, and not past the
@@ -236,7 +252,7 @@ class FlightApp:
         with self._lock:
             self._drain_results(t)
             self._take_samples()
-            new = frame if frame is not None and frame.seq > self._last_seq else None
+            new = self._frame_to_process(frame, t)
             flow = self._process_frame(new) if new is not None else None
             t_frontend = stage.lap()
             est = self.pipeline.estimate(t)
@@ -297,6 +313,25 @@ class FlightApp:
         if self.flight_log is not None:
             self.flight_log.messages(self.link.take_messages())
             self.flight_log.samples(samples)
+
+    def _frame_to_process(self, frame: VideoFrame | None, t: float) -> VideoFrame | None:
+        """The newest frame that need not wait for the attitude at its capture time
+        (:meth:`~groundstation.flight.vision.VisionChain.attitude_pending`), the older ones dropped;
+        a new ``frame`` joins the queue first. In a timely flight a frame never waits: the newest
+        is processed in the iteration it arrives, as before. Called after the samples are drained."""
+        new = frame is not None and frame.seq > self._newest_seq
+        if frame is not None and new:
+            self._newest_seq = frame.seq
+            self._pending.append(frame)
+            self.last_frame_recv_s = frame.t_recv_s  # the video is alive, even if frames wait
+        vision = self.pipeline.vision
+        ready = [i for i, f in enumerate(self._pending) if not vision.attitude_pending(f, t)]
+        if not ready:
+            self.stats.frames_held += int(new and bool(self._pending))
+            return None
+        for _ in range(ready[-1]):
+            self._pending.popleft()
+        return self._pending.popleft()
 
     def _process_frame(self, frame: VideoFrame) -> FlowResult:
         if self._last_seq >= 0 and frame.seq > self._last_seq + 1:

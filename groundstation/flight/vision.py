@@ -65,6 +65,21 @@ class VisionChain:
             self.frontend = FlowFrontEnd(self._fe_params, self.cfg.camera.model_at(w, h))
         return self.frontend
 
+    def attitude_pending(self, frame: VideoFrame, t_s: float) -> bool:
+        """True while ``frame`` should wait (at ground time ``t_s``) for the attitude at its capture
+        time rather than go ``no_attitude``. The attitude comes stamped with its measurement time
+        on the ground clock, the frame with its arrival; when the vehicle's messages are delivered
+        late (a machine too busy for the simulator to keep real time: 0.1-0.4 s, issue 14 §6),
+        the newest attitude can be older than the frame's capture time by more than the history
+        extrapolates, and the attitude that covers it comes soon after. A frame the history
+        reaches (extrapolating) never waits, so a timely flight runs as before; none waits longer
+        than ``video.attitude_wait_s`` after its arrival, nor while there is no attitude at all."""
+        wait = self.cfg.video.attitude_wait_s
+        last = self.history.t_last_s
+        if wait <= 0.0 or last is None or t_s - frame.t_recv_s >= wait:
+            return False
+        return frame.t_recv_s - self.latency_s > last + self.history.max_extrapolation_s
+
     def add_frame(self, frame: VideoFrame, v_ned: NDArray[np.float64] | None) -> FlowResult:
         """Measure the flow up to ``frame``; usable measurements go into the estimator."""
         t = frame.t_recv_s

@@ -95,3 +95,22 @@ def test_a_lone_far_jump_is_no_reboot():
             assert cs.stamp("IMU", t_v + 3600.0, t_r) is None  # an hour in the future
     assert cs.reboots == 0 and cs.synced and cs.offset == pytest.approx(50.0, abs=1e-3)
     assert cs.false_jumps == 10 * 2 + 8
+
+
+def test_a_clock_step_is_followed_at_the_next_reply():
+    """A simulator that fell behind real time steps its clock back by the slip (a quarter second
+    or more): the first reply whose bound (offset ± rtt/2) misses the estimate's proves it, and the
+    estimate follows at once instead of holding the old offset for a window of replies (issue 14
+    §6); a reply within the bounds, however jittery, moves nothing."""
+    cs = ClockSync(window=16)
+    for k in range(16):
+        exchange(cs, 100.0 + k, 50.0, 0.0005, 0.0005)  # best RTT 1 ms
+    exchange(cs, 116.0, 50.0, 0.030, 0.0005)  # queued 30 ms: its bound still holds 50.0
+    assert cs.steps == 0 and cs.offset == pytest.approx(50.0, abs=1e-6)
+    exchange(cs, 117.0, 50.3, 0.002, 0.002)  # the vehicle's clock fell 0.3 s behind ours
+    assert cs.steps == 1 and cs.reboots == 0
+    assert cs.offset == pytest.approx(50.3, abs=1e-6)
+    t_m = cs.stamp("ATTITUDE", 67.0, 117.31)  # measured at ground 117.30, received 10 ms later
+    assert t_m == pytest.approx(117.30, abs=1e-6)
+    exchange(cs, 118.0, 50.3, 0.0005, 0.0005)
+    assert cs.steps == 1 and cs.offset == pytest.approx(50.3, abs=1e-6)

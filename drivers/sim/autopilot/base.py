@@ -5,7 +5,10 @@ the flight core. ``update()`` is called by the runner after every physics tick; 
 emulator's I/O (non-blocking), so it runs the same in real time and in lockstep.
 
 Vehicle time (``time_boot_s``) is the world's simulated time plus the boot offset; ``reboot()``
-restarts it from zero (telemetry time goes backwards, rates are lost, as on a real reboot).
+restarts it from zero (telemetry time goes backwards, rates are lost, as on a real reboot). The
+clock the vehicle reports (message time stamps, TIMESYNC answers: ``clock_s``) adds the time the
+real-time runner gave up when the machine could not keep up (``clock_slip_s``), so that it keeps to
+the wall clock like a real autopilot's through a stall of the simulation (runner.py).
 """
 
 from __future__ import annotations
@@ -69,6 +72,9 @@ class EmulatorBase:
         self._param_queue: list[int] = []
         self._text_id = 0
         self.realtime_clock: Callable[[], float] | None = None
+        self.clock_slip_s = 0.0
+        """set by the real-time runner: the simulated time its slips gave up, in total"""
+        self._slip_at_boot_s = 0.0
         self.link_faults: list[LinkFaultConfig] = list(cfg.sim.link_faults)
         """set by the runner in real time: simulated time now, between ticks (TIMESYNC answers)"""
 
@@ -77,6 +83,12 @@ class EmulatorBase:
     @property
     def time_boot_s(self) -> float:
         return float(self.world.t_s) - self._boot_origin_s
+
+    @property
+    def clock_s(self) -> float:
+        """The vehicle's clock as it reports it: ``time_boot_s`` plus the runner's slips since boot
+        (the emulator's own schedules stay on ``time_boot_s``: no physics ran in a slip)."""
+        return self.time_boot_s + (self.clock_slip_s - self._slip_at_boot_s)
 
     @property
     def estimator_ready(self) -> bool:
@@ -114,6 +126,7 @@ class EmulatorBase:
         """A vehicle reboot: time since boot restarts at 0, streams and arming are lost."""
         self.flight.disarm()
         self._boot_origin_s = float(self.world.t_s)
+        self._slip_at_boot_s = self.clock_slip_s
         self.ep.clear_streams()
         self._next_hb_s = self._next_ctrl_s = 0.0
         self._last_ctrl_s = None
@@ -248,6 +261,7 @@ class EmulatorBase:
             if m.tc1 == 0:
                 rt = self.realtime_clock
                 t_now = t if rt is None else rt() - self._boot_origin_s
+                t_now += self.clock_slip_s - self._slip_at_boot_s
                 self.ep.send(self.ep.mav.timesync_encode(max(1, int(t_now * 1e9)), m.ts1))
         elif kind == "PING":
             if m.target_system == 0:

@@ -27,11 +27,11 @@ def _i16(v: float) -> int:
 
 
 def _tb_ms(emu: EmulatorBase) -> int:
-    return int(emu.time_boot_s * 1000.0) & 0xFFFFFFFF
+    return int(emu.clock_s * 1000.0) & 0xFFFFFFFF
 
 
 def _tb_us(emu: EmulatorBase) -> int:
-    return int(emu.time_boot_s * 1e6)
+    return int(emu.clock_s * 1e6)
 
 
 def attitude(emu: EmulatorBase) -> Any:
