@@ -202,6 +202,7 @@ class FlightRun:
             "plan_detail": self.plan.detail if self.plan else "",
             "hover_throttle_final": app.pipeline.hover_throttle,
             "commands_sent": app.stats.commands_sent,
+            "frames_held": app.stats.frames_held,  # waited for the attitude at their capture time
         }
         if self.sim is not None:
             extra["hover_throttle_true"] = self.sim.hover_throttle_true

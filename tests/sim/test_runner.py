@@ -81,3 +81,34 @@ def test_realtime_epoch_maps_world_time_to_the_monotonic_clock(cfg):
         assert 0.0 <= now - predicted < 0.2 + r.max_lag_s
     finally:
         r.stop()
+
+
+def test_a_slip_stops_the_world_but_not_the_vehicle_clock(cfg):
+    """When the machine cannot keep up, the runner gives up its schedule (a slip) and the world's
+    time falls behind the wall clock for good; the vehicle's reported clock (message stamps,
+    TIMESYNC answers) must not, or the ground receives its attitude stamped that far in the past
+    (issue 14 §6). A stall held here with the runner's lock (the world cannot step)."""
+    w = World(cfg)
+    _, ve = pipe_pair()
+    emu = make_emulator(w, cfg, ve)
+    r = SimRunner(w, emu)
+    r.start_realtime()
+    try:
+        time.sleep(0.3)
+        with r.lock:
+            before = emu.clock_s - time.monotonic()
+            boot_before = emu.time_boot_s - time.monotonic()
+            time.sleep(0.6)  # a stall: the world stands still, then the runner slips
+        deadline = time.monotonic() + 10.0
+        while r.slips == 0 and time.monotonic() < deadline:
+            time.sleep(0.01)
+        time.sleep(0.2)
+        with r.lock:
+            after = emu.clock_s - time.monotonic()
+            boot_after = emu.time_boot_s - time.monotonic()
+    finally:
+        r.stop()
+    assert r.slips >= 1 and r.slipped_s >= r.max_lag_s
+    assert boot_after < boot_before - 0.3  # the world fell behind by the stall
+    assert abs(after - before) < r.max_lag_s  # the clock it reports did not (within one lag)
+    assert emu.clock_s - emu.time_boot_s == pytest.approx(r.slipped_s)
