@@ -425,7 +425,7 @@ class ArduPilotLink:
         with s.lock:
             c = dict(s.counters, bad_frames=s.codec.bad_frames, unknown_messages=s.codec.unknown,
                      future_clamped=s.sync.future_clamped, timesync_stale=s.sync.stale_replies,
-                     false_clock_jumps=s.sync.false_jumps,
+                     false_clock_jumps=s.sync.false_jumps, clock_steps=s.sync.steps,
                      raw_dropped=s.raw_dropped, unsigned_refused=s.codec.unsigned_refused,
                      bad_signature=s.codec.bad_signature, signed_accepted=s.codec.signed_accepted)
             invalid = (c["foreign_system"] + c["nonfinite"] + c["implausible"]
