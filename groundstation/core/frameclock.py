@@ -56,6 +56,14 @@ class FrameClock:
         a = float(np.median(t - T * k))
         return a + T * seq
 
+    def peek(self, seq: int, t_arrival_s: float) -> float:
+        """What :meth:`smooth` would return for frame ``seq`` now, without taking it in."""
+        saved = (self._k.copy(), self._t.copy(), self.period_s, self.resets)
+        try:
+            return self.smooth(seq, t_arrival_s)
+        finally:
+            self._k, self._t, self.period_s, self.resets = saved
+
     def _predict(self, seq: int) -> float:
         k, t = self._k[-1], self._t[-1]
         return t + self.period_s * (seq - k)

@@ -78,14 +78,21 @@ class VisionChain:
         last = self.history.t_last_s
         if wait <= 0.0 or last is None or t_s - frame.t_recv_s >= wait:
             return False
-        return frame.t_recv_s - self.latency_s > last + self.history.max_extrapolation_s
+        return self._capture_time(frame, peek=True) > last + self.history.max_extrapolation_s
+
+    def _capture_time(self, frame: VideoFrame, peek: bool = False) -> float:
+        """Arrival (de-jittered) minus the latency; ``peek``: without taking the frame in."""
+        t = frame.t_recv_s
+        if self.cfg.video.smooth_timestamps:
+            fc = self.frame_clock
+            t = fc.peek(frame.seq, t) if peek else fc.smooth(frame.seq, t)
+        return t - self.latency_s
 
     def add_frame(self, frame: VideoFrame, v_ned: NDArray[np.float64] | None) -> FlowResult:
         """Measure the flow up to ``frame``; usable measurements go into the estimator."""
         t = frame.t_recv_s
         lat = self.latency_s
-        t_arr = self.frame_clock.smooth(frame.seq, t) if self.cfg.video.smooth_timestamps else t
-        t_cap = t_arr - lat
+        t_cap = self._capture_time(frame)
         fe = self._camera_for(frame.image)
         meas = fe.process(frame.image, t_cap, self.history, v_ned=v_ned, course_ned=self.course_ned,
                           seq=frame.seq, d_bound_m=self._d_bound_m)

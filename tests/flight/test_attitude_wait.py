@@ -50,3 +50,16 @@ def test_a_timely_frame_never_waits_and_none_waits_beyond_the_bound():
     _attitude_until(off, 11.0)
     assert not off.attitude_pending(late, late.t_recv_s)  # waiting switched off
     assert not _chain().attitude_pending(late, late.t_recv_s)  # no attitude at all: nothing to wait for
+
+
+def test_the_frame_clock_peek_takes_nothing_in():
+    """The wait decides on the capture time the frame will be measured at (de-jittered), without
+    taking the frame into the frame clock before its turn."""
+    v = _chain()
+    fc = v.frame_clock
+    for k in range(20):
+        fc.smooth(k, 5.0 + 0.04 * k + (0.01 if k % 2 else 0.0))
+    state = (list(fc._k), list(fc._t), fc.period_s)
+    t = fc.peek(20, 5.0 + 0.04 * 20 + 0.03)
+    assert (list(fc._k), list(fc._t), fc.period_s) == state
+    assert fc.smooth(20, 5.0 + 0.04 * 20 + 0.03) == t
