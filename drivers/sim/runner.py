@@ -7,7 +7,12 @@
 - Real time: :meth:`SimRunner.start_realtime` starts one thread that keeps ``world.t_s`` on the
   monotonic clock (``t_wall = realtime_epoch_s + t_s / speed``), sleeping between ticks. When the
   machine cannot keep up by more than ``max_lag_s`` the schedule slips (counted), rather than
-  running a burst of ticks faster than real time.
+  running a burst of ticks faster than real time. The world then stood still for the slip, but the
+  vehicle's clock must not: a real autopilot's clock never stops, and a clock that fell behind the
+  wall clock by every slip put the autopilot's time stamps that far into the past on the ground
+  (issue 14 §6: 0.3 s and more on two busy cores, the flow went ``no_attitude``). The emulator's
+  ``clock_slip_s`` gets the slips' total, which its reported clock adds: a stall is the gap in the
+  stream it really is, not a step of the vehicle's clock.
 
 ``runner.lock`` is held while stepping: hold it to read the world from another thread.
 """
@@ -39,6 +44,8 @@ class SimRunner:
         self.max_lag_s = 0.25
         self.lag_s = 0.0
         """real time: how far the world was behind the wall clock at the last tick"""
+        self.slipped_s = 0.0
+        """real time: the simulated time the slips gave up, in total"""
         self.error: BaseException | None = None
         self._thread: threading.Thread | None = None
         self._stop = threading.Event()
@@ -128,6 +135,9 @@ class SimRunner:
                     self.slips += 1
                     with self.lock:
                         self._epoch_s = now - w.t_s / self._speed
+                        self.slipped_s += lag
+                        if emu is not None and hasattr(emu, "clock_slip_s"):
+                            emu.clock_slip_s = self.slipped_s
                     log.debug("sim runner slipped %.3f s", lag)
                     continue
                 n = int(lag / w.dt_s + 1e-9)  # floor: the world never runs ahead of the wall clock
@@ -149,16 +159,17 @@ class SimRunner:
                 emu.realtime_clock = None
 
     def realtime_now(self) -> float:
-        """Simulated time the wall clock says it is now (real-time mode): never behind the world,
-        never more than ``max_lag_s`` ahead of it, never back. Unbounded, a runner stalled on a
-        loaded machine (1.3 s seen) ran this clock, which answers TIMESYNC, that far ahead of the
-        telemetry's and, when the schedule then slipped, back by as much: the ground station took
-        it for a vehicle reboot."""
+        """The vehicle's clock now, in real-time mode: the world's time plus the slips' total (the
+        emulator's ``clock_s``), ahead of it by what the wall clock says but by at most
+        ``max_lag_s``, and never back. Unbounded, a runner stalled on a loaded machine (1.3 s seen)
+        ran this clock, which answers TIMESYNC, that far ahead of the telemetry's and, when the
+        schedule then slipped, back by as much: the ground station took it for a vehicle reboot.
+        The slips' total keeps it continuous through a slip (the lag given up is added to it)."""
         t_w = float(self.world.t_s)
         if self._epoch_s is None:
-            return t_w
+            return t_w + self.slipped_s
         wall = (time.monotonic() - self._epoch_s) * self._speed
-        t = min(max(t_w, wall), t_w + self.max_lag_s * self._speed)
+        t = min(max(t_w, wall), t_w + self.max_lag_s * self._speed) + self.slipped_s
         self._rt_last = max(self._rt_last, t)
         return self._rt_last
 

@@ -65,12 +65,34 @@ class VisionChain:
             self.frontend = FlowFrontEnd(self._fe_params, self.cfg.camera.model_at(w, h))
         return self.frontend
 
+    def attitude_pending(self, frame: VideoFrame, t_s: float) -> bool:
+        """True while ``frame`` should wait (at ground time ``t_s``) for the attitude at its capture
+        time rather than go ``no_attitude``. The attitude comes stamped with its measurement time
+        on the ground clock, the frame with its arrival; when the vehicle's messages are delivered
+        late (a machine too busy for the simulator to keep real time: 0.1-0.4 s, issue 14 §6),
+        the newest attitude can be older than the frame's capture time by more than the history
+        extrapolates, and the attitude that covers it comes soon after. A frame the history
+        reaches (extrapolating) never waits, so a timely flight runs as before; none waits longer
+        than ``video.attitude_wait_s`` after its arrival, nor while there is no attitude at all."""
+        wait = self.cfg.video.attitude_wait_s
+        last = self.history.t_last_s
+        if wait <= 0.0 or last is None or t_s - frame.t_recv_s >= wait:
+            return False
+        return self._capture_time(frame, peek=True) > last + self.history.max_extrapolation_s
+
+    def _capture_time(self, frame: VideoFrame, peek: bool = False) -> float:
+        """Arrival (de-jittered) minus the latency; ``peek``: without taking the frame in."""
+        t = frame.t_recv_s
+        if self.cfg.video.smooth_timestamps:
+            fc = self.frame_clock
+            t = fc.peek(frame.seq, t) if peek else fc.smooth(frame.seq, t)
+        return t - self.latency_s
+
     def add_frame(self, frame: VideoFrame, v_ned: NDArray[np.float64] | None) -> FlowResult:
         """Measure the flow up to ``frame``; usable measurements go into the estimator."""
         t = frame.t_recv_s
         lat = self.latency_s
-        t_arr = self.frame_clock.smooth(frame.seq, t) if self.cfg.video.smooth_timestamps else t
-        t_cap = t_arr - lat
+        t_cap = self._capture_time(frame)
         fe = self._camera_for(frame.image)
         meas = fe.process(frame.image, t_cap, self.history, v_ned=v_ned, course_ned=self.course_ned,
                           seq=frame.seq, d_bound_m=self._d_bound_m)
