@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import errno
 import logging
+import os
 import select
 import socket
 import threading
@@ -65,6 +66,10 @@ class DatagramTransport(ByteTransport, Protocol):
     def read_datagrams(self, limit: int = 256) -> list[tuple[tuple[str, int], bytes]]:
         """The datagrams waiting now (at most ``limit``) with their source addresses, in arrival
         order."""
+        ...
+
+    def kernel_drops(self) -> int | None:
+        """Datagrams the operating system dropped before they could be read (None: unknown)."""
         ...
 
 
@@ -139,6 +144,25 @@ class UdpTransport:
 
     def read(self) -> bytes:
         return b"".join(d for _, d in self.read_datagrams())
+
+    def kernel_drops(self) -> int | None:
+        """Datagrams the kernel dropped for this socket because its receive buffer was full (the
+        reader fell behind: a flood, a starved process), from the ``drops`` column of
+        ``/proc/net/udp``; None where that is not available. They never reach us, so only the
+        kernel can count them. A file read: call it about once a second, not per datagram."""
+        if self._closed:
+            return None
+        try:
+            inode = os.fstat(self._sock.fileno()).st_ino
+            with open("/proc/net/udp", encoding="ascii") as f:
+                next(f)
+                for line in f:
+                    cols = line.split()
+                    if len(cols) >= 13 and cols[9] == str(inode):
+                        return int(cols[-1])
+        except (OSError, ValueError, StopIteration):
+            return None
+        return None
 
     def read_datagrams(self, limit: int = 256) -> list[tuple[tuple[str, int], bytes]]:
         if self._closed:

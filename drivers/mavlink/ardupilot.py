@@ -428,6 +428,8 @@ class ArduPilotLink:
                      false_clock_jumps=s.sync.false_jumps, clock_steps=s.sync.clock_steps,
                      raw_dropped=s.raw_dropped, unsigned_refused=s.codec.unsigned_refused,
                      bad_signature=s.codec.bad_signature, signed_accepted=s.codec.signed_accepted)
+            if s.kernel_dropped is not None:
+                c["kernel_dropped"] = s.kernel_dropped
             invalid = (c["foreign_system"] + c["nonfinite"] + c["implausible"]
                        + c["out_of_order"] + c["handler_errors"] + c["spoofed_source"])
             hb_age = math.inf if s.last_hb_s is None else now - s.last_hb_s

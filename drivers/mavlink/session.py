@@ -132,6 +132,10 @@ class MavlinkSession:
         self.messages_received = 0
         self.datagrams_read = 0
         """datagrams read from a datagram transport (UDP), whatever they held"""
+        self.kernel_dropped: int | None = None
+        """datagrams the kernel dropped for our socket, its buffer full (UDP on Linux; read
+        about once a second): lost before we could count them any other way"""
+        self._next_drops_s = 0.0
         self.latest_attitude: AttitudeSample | None = None
         self.bounds = SensorBounds()
         """physical bounds: samples beyond them are dropped and counted ("implausible")"""
@@ -447,6 +451,9 @@ class MavlinkSession:
     # --- periodic duties ----------------------------------------------------------------------
 
     def _periodic(self, now: float) -> None:
+        if self._datagrams is not None and now >= self._next_drops_s:
+            self._next_drops_s = now + 1.0
+            self.kernel_dropped = self._datagrams.kernel_drops()
         if now >= self._next_hb_s:
             self._next_hb_s = max(self._next_hb_s + self.cfg.heartbeat_period_s, now + 0.5
                                   * self.cfg.heartbeat_period_s)

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import logging
 import math
+import pathlib
 import socket
 
 import pytest
@@ -110,3 +111,27 @@ def test_a_non_finite_vector_is_named_without_numpy_repr():
     with pytest.raises(ValueError) as exc:
         as_vector("v_ned", [math.nan, 1.0, math.inf], (3,))
     assert "[nan, 1.0, inf]" in str(exc.value) and "array" not in str(exc.value)
+
+
+def test_datagrams_the_kernel_dropped_are_counted():
+    """A reader that falls behind loses datagrams in the kernel (its receive buffer full), where
+    nothing of ours sees them; the socket's drop count in /proc/net/udp does."""
+    if not pathlib.Path("/proc/net/udp").exists():
+        pytest.skip("no /proc/net/udp on this system: kernel drops cannot be read here")
+
+    rx = UdpTransport(bind=("127.0.0.1", 0))
+    try:
+        rx._sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4096)  # a tiny buffer
+        assert rx.kernel_drops() == 0
+        tx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        for _ in range(2000):  # nobody reads: most of these cannot fit
+            tx.sendto(b"x" * 200, ("127.0.0.1", rx.local_port))
+        tx.close()
+        read = 0
+        while batch := rx.read_datagrams(256):
+            read += len(batch)
+        drops = rx.kernel_drops()
+        assert drops is not None and drops > 0 and read + drops == 2000, (read, drops)
+    finally:
+        rx.close()
+    assert rx.kernel_drops() is None
