@@ -122,7 +122,8 @@ def run(kind: str | None, seed: int) -> dict[str, float]:
                 break
     veh.close()
     ground.close()
-    c = s.counters
+    lock_counts = s.vehicle.counts if hasattr(s, "vehicle") else {}  # the vehicle lock's own
+    c = {**s.counters, **lock_counts}
     return {"us": cpu / len(grams) * 1e6, "longest_ms": longest * 1e3, "most": most,
             "lock_ms": lock.longest * 1e3,
             "read": (s.datagrams_read - datagrams0) if hasattr(s, "datagrams_read") else -1,

@@ -423,7 +423,8 @@ class ArduPilotLink:
             return LinkHealth(t_s=now, connected=False, heartbeat_age_s=math.inf)
         s = self._s
         with s.lock:
-            c = dict(s.counters, bad_frames=s.codec.bad_frames, unknown_messages=s.codec.unknown,
+            c = dict(s.counters, **s.vehicle.counts, bad_frames=s.codec.bad_frames,
+                     unknown_messages=s.codec.unknown,
                      future_clamped=s.sync.future_clamped, timesync_stale=s.sync.stale_replies,
                      false_clock_jumps=s.sync.false_jumps, clock_steps=s.sync.clock_steps,
                      raw_dropped=s.raw_dropped, unsigned_refused=s.codec.unsigned_refused,

@@ -12,14 +12,8 @@ Two ways to run, same code:
 Nothing escapes :meth:`service`: malformed bytes are counted by the codec, messages from another
 system id and non-finite or out-of-order samples are counted and dropped.
 
-Who the vehicle is: the first autopilot HEARTBEAT (``cfg.target_system`` / ``target_component``,
-0 = any) locks the link on its system and component id and, on UDP, on its source address. From
-then on nothing switches it: another autopilot's HEARTBEAT is counted (``second_autopilot``),
-reported once as a ``SECOND_AUTOPILOT`` event and listed in :attr:`MavlinkSession.other_autopilots`
-(the pre-flight check fails on it), and a message with the vehicle's ids from another address is
-refused and counted (``spoofed_source``; a HEARTBEAT also raises ``SPOOFED_HEARTBEAT`` once per
-address). Only the first :data:`LISTED_MAX` of either are listed and logged: a flood of forged ids
-is counted, not a log line and an event each. With signing on
+Who the vehicle is (the lock on one autopilot, by ids and, on UDP, by address) is
+:class:`drivers.mavlink.vehicle_lock.VehicleLock`; the session shows it every message. With signing on
 (:meth:`MavlinkSession.enable_signing`) the codec refuses everything not signed with the key, so a
 spoofer on the vehicle's own address is refused too.
 
@@ -46,6 +40,7 @@ from drivers.mavlink import decode
 from drivers.mavlink.codec import MavCodec, MAVLinkMessage, mav
 from drivers.mavlink.dedupe import DuplicateFilter
 from drivers.mavlink.signing import wall_timestamp
+from drivers.mavlink.vehicle_lock import Address, VehicleLock
 from drivers.rates import RateMeter
 from drivers.transport import ByteTransport, DatagramTransport
 from groundstation.config.link import LinkConfig
@@ -71,23 +66,11 @@ log = logging.getLogger(__name__)
 IMU_NAMES = ("HIGHRES_IMU", "SCALED_IMU", "RAW_IMU")
 SERVICE_BATCH = 64
 """datagrams one :meth:`MavlinkSession.service` reads at most (the rest waits in the socket)"""
-LISTED_MAX = 16
-"""other autopilots (and spoofing addresses) listed, logged and reported as an event, each once;
-beyond, they are only counted (``second_autopilot``, ``spoofed_source``)"""
 RAW_CAPACITY = 10000
 """raw messages kept for :meth:`MavlinkSession.take_messages` (about 20 s of a busy link)"""
 
 Handler = Callable[[MAVLinkMessage, float], None]
 """``handler(msg, t_recv_s)``, called by the reader with the session lock held"""
-
-Address = tuple[str, int]
-
-
-def is_autopilot_heartbeat(m: MAVLinkMessage) -> bool:
-    """A HEARTBEAT that claims to come from an autopilot (not a GCS, camera, gimbal, companion)."""
-    return (m.get_type() == "HEARTBEAT" and m.type != mav.MAV_TYPE_GCS
-            and m.autopilot != mav.MAV_AUTOPILOT_INVALID)
-
 
 class MavlinkSession:
     def __init__(self, transport: ByteTransport, clock: Clock, cfg: LinkConfig, *, threaded: bool,
@@ -109,20 +92,13 @@ class MavlinkSession:
         self.meter = RateMeter(cfg.rate_window_s)
         self.samples: deque[LinkSample] = deque(maxlen=100000)
         self.counters: dict[str, int] = {
-            "foreign_system": 0, "other_component": 0, "nonfinite": 0, "unknown_enum": 0,
-            "out_of_order": 0, "handler_errors": 0, "statustext": 0, "dropped_samples": 0,
-            "gate_violations": 0, "implausible": 0, "second_autopilot": 0, "spoofed_source": 0,
+            "nonfinite": 0, "unknown_enum": 0, "out_of_order": 0, "handler_errors": 0,
+            "statustext": 0, "dropped_samples": 0, "gate_violations": 0, "implausible": 0,
             "duplicates": 0,
         }
+        """what the session refused or noted; the vehicle lock counts its own (``vehicle.counts``)"""
+        self.vehicle = VehicleLock(cfg, self.samples.append)
         self._dups = DuplicateFilter(cfg.duplicate_window_s)
-        self.target_system: int | None = cfg.target_system or None
-        self.target_component = cfg.target_component or 1
-        self.vehicle_address: Address | None = None
-        """where the locked vehicle's datagrams come from (UDP only; None on TCP, serial, pipes)"""
-        self.other_autopilots: dict[tuple[int, int], str] = {}
-        """(sysid, compid) → description of every other autopilot heard since locking"""
-        self._spoof_sources: set[Address] = set()
-        self.first_heartbeat: MAVLinkMessage | None = None
         self.last_rx_s: float | None = None
         """ground time of the last message from the vehicle (any, before its checks)"""
         self.last_valid_s: float | None = None
@@ -154,6 +130,27 @@ class MavlinkSession:
         self._running = False
         self._handlers: dict[str, Handler] = {}
         self._on_reboot = on_reboot
+
+    # the locked vehicle, as the driver's parts ask for it
+    @property
+    def target_system(self) -> int | None:
+        return self.vehicle.target_system
+
+    @property
+    def target_component(self) -> int:
+        return self.vehicle.target_component
+
+    @property
+    def vehicle_address(self) -> Address | None:
+        return self.vehicle.address
+
+    @property
+    def first_heartbeat(self) -> MAVLinkMessage | None:
+        return self.vehicle.first_heartbeat
+
+    @property
+    def other_autopilots(self) -> dict[tuple[int, int], str]:
+        return self.vehicle.other_autopilots
 
     def register(self, kind: str, handler: Handler) -> None:
         """Route the messages of type ``kind`` (``"COMMAND_ACK"``) to ``handler``; one per type."""
@@ -267,29 +264,9 @@ class MavlinkSession:
 
     def _dispatch(self, m: MAVLinkMessage, t: float, addr: Address | None = None) -> None:
         self._keep(False, t, bytes(m.get_msgbuf()))
-        src, comp = m.get_srcSystem(), m.get_srcComponent()
-        kind = m.get_type()
-        if self.first_heartbeat is None:
-            if is_autopilot_heartbeat(m) and self._wanted(src, comp):
-                self.target_system, self.target_component = src, comp
-                self.first_heartbeat = m
-                self.vehicle_address = addr
-                log.info("locked on autopilot sysid %d compid %d%s", src, comp,
-                         "" if addr is None else f" at {addr[0]}:{addr[1]}")
-            else:
-                return
-        if (src, comp) != (self.target_system, self.target_component) \
-                and is_autopilot_heartbeat(m):
-            self._second_autopilot(m, src, comp, addr, t)
-        if src != self.target_system:
-            self.counters["foreign_system"] += 1
+        if not self.vehicle.admit(m, addr, t):
             return
-        if comp != self.target_component:
-            self.counters["other_component"] += 1
-            return
-        if addr is not None and self.vehicle_address is not None and addr != self.vehicle_address:
-            self._spoofed(kind, addr, t)
-            return
+        src, comp, kind = m.get_srcSystem(), m.get_srcComponent(), m.get_type()
         if self._dups.is_duplicate((src, comp, m.get_seq(), m.get_msgId(), m.get_crc()), t):
             self.counters["duplicates"] += 1
             return
@@ -327,32 +304,6 @@ class MavlinkSession:
         c, sync = self.counters, self.sync
         return (c["nonfinite"] + c["unknown_enum"] + c["implausible"] + c["out_of_order"]
                 + c["handler_errors"] + sync.stale_replies + sync.false_jumps)
-
-    def _wanted(self, src: int, comp: int) -> bool:
-        return (self.cfg.target_system in (0, src)) and (self.cfg.target_component in (0, comp))
-
-    def _second_autopilot(self, m: MAVLinkMessage, src: int, comp: int, addr: Address | None,
-                          t: float) -> None:
-        self.counters["second_autopilot"] += 1
-        if (src, comp) in self.other_autopilots or len(self.other_autopilots) >= LISTED_MAX:
-            return  # counted; a flood of forged ids must not cost a log line and an event each
-        where = "" if addr is None else f" from {addr[0]}:{addr[1]}"
-        text = f"sysid {src} compid {comp} (autopilot {int(m.autopilot)}, type {int(m.type)}){where}"
-        self.other_autopilots[(src, comp)] = text
-        log.warning("a second autopilot is on the link: %s (locked on sysid %s compid %s)", text,
-                    self.target_system, self.target_component)
-        self.samples.append(LinkEvent(t, LinkEventKind.SECOND_AUTOPILOT, text))
-
-    def _spoofed(self, kind: str, addr: Address, t: float) -> None:
-        self.counters["spoofed_source"] += 1
-        if kind != "HEARTBEAT" or addr in self._spoof_sources or len(self._spoof_sources) >= LISTED_MAX:
-            return
-        self._spoof_sources.add(addr)
-        va = self.vehicle_address
-        text = (f"HEARTBEAT with the vehicle's ids from {addr[0]}:{addr[1]}, the vehicle is at "
-                f"{va[0]}:{va[1]}" if va is not None else f"from {addr[0]}:{addr[1]}")
-        log.warning("refused a spoofed %s", text)
-        self.samples.append(LinkEvent(t, LinkEventKind.SPOOFED_HEARTBEAT, text))
 
     # --- signing ------------------------------------------------------------------------------
 

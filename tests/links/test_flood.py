@@ -14,7 +14,8 @@ import pytest
 from drivers.clock import MonotonicClock
 from drivers.faults.mutate import KINDS, Mutator
 from drivers.mavlink.codec import MavCodec, mav
-from drivers.mavlink.session import LISTED_MAX, SERVICE_BATCH, MavlinkSession
+from drivers.mavlink.session import SERVICE_BATCH, MavlinkSession
+from drivers.mavlink.vehicle_lock import LISTED_MAX
 from drivers.transport import UdpTransport
 from groundstation.config import load_config
 from groundstation.core.types import as_vector
@@ -79,7 +80,7 @@ def test_a_flood_is_read_in_bounded_batches_and_every_datagram_counted(rig, capl
     # the flight loop's poll()/health() never wait behind more than one bounded batch
     assert per_call[0] == SERVICE_BATCH and max(per_call) <= SERVICE_BATCH, per_call
     assert s.datagrams_read - n0 == len(grams)
-    c, codec = s.counters, s.codec
+    c, codec = {**s.counters, **s.vehicle.counts}, s.codec
     dropped = (c["foreign_system"] + c["other_component"] + c["nonfinite"] + c["implausible"]
                + c["out_of_order"] + c["unknown_enum"] + codec.bad_frames + codec.unknown)
     accepted = s.messages_received - 1  # the locking heartbeat
@@ -99,7 +100,7 @@ def test_forged_autopilot_ids_beyond_the_listed_ones_are_only_counted(rig, caplo
         for sysid in range(2, 2 + n):
             send(heartbeat(MavCodec(sysid, 1)))
         serve_all(s, ground)
-    assert s.counters["second_autopilot"] == n
+    assert s.vehicle.counts["second_autopilot"] == n
     assert len(s.other_autopilots) == LISTED_MAX
     events = [x for x in s.samples if isinstance(x, LinkEvent) and x.kind is LinkEventKind.SECOND_AUTOPILOT]
     assert len(events) == LISTED_MAX
