@@ -15,6 +15,12 @@ tan α̃) d* for the linear regulator); the minimum clearance while following; t
 exit from ±10 % of the equilibrium). The simulator's velocity sensor has a slowly varying bias
 (0.02 m/s std) like GPS: a flow controller regulates d = v/ω* through it, the rangefinder does not;
 ``--ideal-velocity`` removes it to separate the two effects.
+
+The velocity-bias rows (issue 13 §3; ``--bias-only [SCENARIO ...]`` runs just them) fly (11) with the
+bias present and the de-biasing from the position (``estimator.velocity_bias``) on and off:
+``scale`` = the velocity reads 5 % slow (ArduPilot's EKF, measured) with no Gauss-Markov part,
+``gm`` = the simulator's default 0.02 m/s Gauss-Markov bias. Steady error = mean over the last 10 s
+of following of (d - ref) / ref, ref = A d* (R̂t = I3 on the ramp) or d*.
 """
 
 from __future__ import annotations
@@ -84,6 +90,8 @@ def fly(scenario: str, law: str, seed: int, extra: list[str]) -> dict:
             out["rms"] = float(np.sqrt(np.mean((d - ref) ** 2)))
             settle, _ = settle_and_rms(t, d, ref)
             out["settle"] = None if settle is None else settle + 10.0
+            last = t >= t[-1] - 10.0
+            out["steady"] = float(np.mean(d[last] - ref[last]) / np.mean(ref[last]))
         out["min_d"] = float(min(follow)) if follow else None
         return out
     finally:
@@ -111,12 +119,59 @@ def loop_times(quick: bool) -> None:
         print(f"{w}x{h:<5} {rep['loop_ms_p50']:8.2f} {rep['loop_ms_p99']:8.2f}")
 
 
+BIAS = {
+    "scale": ["sim.sensors.velocity_scale_error=-0.05", "sim.sensors.velocity_bias_mps=0.0"],
+    "gm": [],
+}
+"""the velocity bias of the bias rows: ArduPilot's measured 5 % scale error (slow), or the
+simulator's default 0.02 m/s Gauss-Markov bias (30 s)"""
+
+
+def bias_rows(scenarios: list[str], seeds: list[int], kinds: list[str]) -> None:
+    """(11) with the velocity bias present, de-biasing on and off, against the ideal rangefinder
+    (issue 13 §3): RMS and steady error (mean of the last 10 s of following against A d* or d*)."""
+    print("\nvelocity bias present: (11) with the velocity de-biased from the position (on) or not "
+          "(off); rangefinder = ideal")
+    print(f"{'scenario':<17}{'bias':<6}{'seed':>5} {'RMS on':>8}{'RMS off':>9}{'RMS rf':>8}"
+          f"{'on/rf':>7}{'steady on':>11}{'steady off':>11}{'steady rf':>10}  exits")
+    worst: dict[tuple[str, str, str], tuple[float, int]] = {}
+    for sc in scenarios:
+        for seed in seeds:
+            rf = fly(sc, "rangefinder", seed, [])  # d does not depend on the velocity's bias
+            for kind in kinds:
+                extra = BIAS[kind]
+                on = fly(sc, "herisse", seed, [*extra, "estimator.velocity_bias=true"])
+                off = fly(sc, "herisse", seed, [*extra, "estimator.velocity_bias=false"])
+                ratio = on["rms"] / rf["rms"] if on.get("rms") and rf.get("rms") else None
+                for name, r in (("on", on), ("off", off), ("rf", rf)):
+                    st = r.get("steady")
+                    w = worst.get((sc, kind, name), (0.0, 0))
+                    if st is not None and abs(st) >= abs(w[0]):
+                        worst[(sc, kind, name)] = (st, seed)
+                exits = "/".join(r["exit"] + (" COLL" if r["collided"] else "") for r in (on, off, rf))
+                print(f"{sc:<17}{kind:<6}{seed:>5} {fmt(on.get('rms')):>8}{fmt(off.get('rms')):>9}"
+                      f"{fmt(rf.get('rms')):>8}{fmt(ratio, '.2f'):>7}"
+                      f"{fmt(on.get('steady'), '+.2%'):>11}{fmt(off.get('steady'), '+.2%'):>11}"
+                      f"{fmt(rf.get('steady'), '+.2%'):>10}  {exits}", flush=True)
+    for sc in scenarios:
+        for kind in kinds:
+            print(f"{sc:<17}{kind:<6} worst |steady| over seeds {seeds}: " + ", ".join(
+                f"{n} {v:+.2%} (seed {sd})" for (a, k, n), (v, sd) in worst.items()
+                if a == sc and k == kind), flush=True)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--quick", action="store_true", help="fewer scenarios, shorter follows")
     ap.add_argument("--seeds", type=int, nargs="+", default=[1])
     ap.add_argument("--ideal-velocity", action="store_true", help="no velocity-sensor bias")
+    ap.add_argument("--bias-only", nargs="*", metavar="SCENARIO",
+                    help="only the velocity-bias rows (default scenarios: paper-sim, paper-experiment)")
+    ap.add_argument("--bias", nargs="+", choices=sorted(BIAS), default=["scale", "gm"])
     args = ap.parse_args()
+    if args.bias_only is not None:
+        bias_rows(args.bias_only or ["paper-sim", "paper-experiment"], args.seeds, args.bias)
+        return
     scenarios = ["flat", "step"] if args.quick else ["flat", "step", "wind", "paper-experiment", "paper-sim"]
     extra = ["flight.follow_time_s=30"] if args.quick else []
     if args.ideal_velocity:
@@ -160,6 +215,7 @@ def main() -> None:
         f"\nmedian RMS ratio (11)/rangefinder: {np.median(q_rf):.2f} (target <= 1.2); "
         f"(11)/linear: {np.median(q_lin):.2f} (target <= 0.5)"
     )
+    bias_rows(["paper-sim", "paper-experiment"], args.seeds, args.bias)
     loop_times(args.quick)
 
 

@@ -195,6 +195,7 @@ def estimator_html(s: AppSnapshot) -> str:
     rows += [
         ("thrust / tilt", f"{_num(s.thrust_n, '.2f', 'N')} / {_num(s.tilt_deg, '.1f', '°')}"),
         ("hover throttle", _num(s.hover_throttle, ".3f")),
+        ("velocity bias", escape(s.velocity_bias or "–")),
     ]
     if s.truth is not None:
         rows.append(("truth", truth_text(s.truth)))

@@ -138,7 +138,8 @@ class VelocityModel:
         self.bias = GaussMarkov(3, cfg.velocity_bias_mps, cfg.velocity_bias_tau_s, rng)
 
     def read(self, t_s: float, v_ned: Arr) -> VelocityReading:
-        v = v_ned + self.bias.at(t_s) + self.cfg.velocity_noise_mps * self._rng.standard_normal(3)
+        v = (v_ned * (1.0 + self.cfg.velocity_scale_error) + self.bias.at(t_s)
+             + self.cfg.velocity_noise_mps * self._rng.standard_normal(3))
         return VelocityReading(t_s, v)
 
 

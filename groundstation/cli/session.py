@@ -24,6 +24,7 @@ from groundstation.cli.simvehicle import SimTruth, SimulatedVehicle, SimVehicle
 from groundstation.config import Config
 from groundstation.config.link import AutopilotFlavour
 from groundstation.config.sections import SlopeMode
+from groundstation.core.velocity_bias import summary as velocity_bias_summary
 from groundstation.flight.fsm import FlightState
 from groundstation.flight.loop import FlightApp
 from groundstation.flight.plan import Plan, PlanStep
@@ -202,6 +203,8 @@ class FlightRun:
             "plan_detail": self.plan.detail if self.plan else "",
             "hover_throttle_final": app.pipeline.hover_throttle,
             "commands_sent": app.stats.commands_sent,
+            "velocity_bias": velocity_bias_summary(app.pipeline.vision.bias,
+                                                   self.cfg.estimator.velocity_bias),
         }
         if self.sim is not None:
             extra["hover_throttle_true"] = self.sim.hover_throttle_true

@@ -243,6 +243,10 @@ class SensorsConfig:
     velocity_bias_mps: float = param(0.02, lo=0.0, hi=5.0, unit="m/s",
                                      doc="std of a slowly varying velocity error")
     velocity_bias_tau_s: float = param(30.0, lo=0.1, hi=1000.0, unit="s")
+    velocity_scale_error: float = param(0.0, lo=-0.5, hi=0.5,
+                                        doc="the velocity reads (1 + this) times the true one (an "
+                                            "EKF's scale error: ArduPilot's read -0.05); the "
+                                            "position is not affected")
     position_noise_m: float = param(0.05, lo=0.0, hi=50.0, unit="m")
     position_drift_m: float = param(0.1, lo=0.0, hi=100.0, unit="m",
                                     doc="std of a slowly varying position error")

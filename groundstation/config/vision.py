@@ -16,6 +16,7 @@ from groundstation.core.frontend import FrontEndParams
 from groundstation.core.latency import LatencyParams
 from groundstation.core.measurement import FlowEstimator
 from groundstation.core.terrain_filter import FilterParams
+from groundstation.core.velocity_bias import BiasParams
 
 
 @dataclass(frozen=True)
@@ -151,6 +152,24 @@ class EstimatorConfig:
     reset_after_rejections: int = param(8, lo=1, hi=1000,
                                         doc="consecutive gated updates that re-initialise d, slope")
     estimate_slope: bool = param(True, doc="estimate the terrain normal (else horizontal ground)")
+    velocity_bias: bool = param(True, doc="estimate the velocity source's bias from the vehicle's "
+                                          "position and fly the de-biased velocity (needs a position "
+                                          "source; a log recorded before this key replays without)")
+    velocity_bias_walk_mps_rthz: float = param(0.003, lo=1e-5, hi=1.0, unit="m/s/sqrt(s)",
+                                               doc="random walk of the velocity bias")
+    velocity_bias_sigma_init_mps: float = param(0.2, lo=1e-3, hi=10.0, unit="m/s",
+                                                doc="prior std of the velocity bias")
+    position_sigma_m: float = param(0.1, lo=1e-3, hi=100.0, unit="m",
+                                    doc="white noise of one position measurement")
+    position_walk_m_rthz: float = param(0.03, lo=1e-4, hi=10.0, unit="m/sqrt(s)",
+                                        doc="random walk of the integrated position (velocity noise, "
+                                            "the position source's drift)")
+    position_gate_probability: float = param(0.9999, lo=0.9, hi=0.9999999, hi_open=True,
+                                             doc="χ² gate of the position against the integrated "
+                                                 "velocity")
+    velocity_bias_limit_mps: float = param(0.05, lo=1e-3, hi=10.0, unit="m/s",
+                                           doc="an estimated horizontal bias beyond this warns before "
+                                               "flight and raises a health alarm in flight")
 
     def __post_init__(self) -> None:
         if not self.d_min_m < self.d_init_m < self.d_max_m:
@@ -170,7 +189,12 @@ class EstimatorConfig:
             flow_model=self.flow_model, derotation_sigma_rad_s=self.derotation_sigma_rad_s,
             matrix_sigma_floor_per_s=self.matrix_sigma_floor_per_s,
             gate_probability=self.gate_probability, robust_factor=self.robust_factor,
-            reset_after_rejections=self.reset_after_rejections, estimate_slope=self.estimate_slope)
+            reset_after_rejections=self.reset_after_rejections, estimate_slope=self.estimate_slope,
+            bias=BiasParams(bias_walk_mps_rthz=self.velocity_bias_walk_mps_rthz,
+                            bias_sigma_init_mps=self.velocity_bias_sigma_init_mps,
+                            position_sigma_m=self.position_sigma_m,
+                            position_walk_m_rthz=self.position_walk_m_rthz,
+                            gate_probability=self.position_gate_probability))
 
 
 def latency_params(video: VideoConfig) -> LatencyParams:

@@ -16,12 +16,13 @@ from __future__ import annotations
 import bisect
 import enum
 import itertools
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import cast
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from groundstation.core import velocity_bias as vbias
 from groundstation.core.frames import E1, frame_from_normal_and_heading, quat_to_rot
 from groundstation.core.history import AttitudeHistory
 from groundstation.core.measurement import FlowMeasurement
@@ -37,7 +38,8 @@ from groundstation.core.terrain_filter import (
     update_velocity,
 )
 from groundstation.core.terrain_models import I_G, I_RHO, I_V, N_X, normal_jacobian, normal_of
-from groundstation.core.types import AttitudeSample, ImuSample, VelocitySample
+from groundstation.core.types import AttitudeSample, ImuSample, PositionSample, VelocitySample
+from groundstation.core.velocity_bias import BiasState
 
 Arr = NDArray[np.float64]
 
@@ -49,6 +51,8 @@ class EventKind(enum.IntEnum):
     IMU = 1
     VELOCITY = 2
     FLOW = 3
+    POSITION = 4
+    """after the velocity of the same instant (LOCAL_POSITION_NED carries both)"""
 
 
 @dataclass(frozen=True, eq=False)
@@ -76,11 +80,32 @@ def step(state: FilterState, event: Event,
         return apply_imu(state, m.t_meas_s, m.accel_frd, params), None
     if k is EventKind.VELOCITY:
         vel, sigma = cast(tuple[VelocitySample, float | None], event.payload)
-        return update_velocity(state, event.t_s, vel.v_ned, params, sigma)
+        b = state.bias
+        if b is None:  # no position source (yet): the velocity as measured, as always
+            s1, info = update_velocity(state, event.t_s, vel.v_ned, params, sigma)
+        else:
+            b = vbias.on_velocity(b, event.t_s, vel.v_ned, params.bias)
+            s1, info = update_velocity(state, event.t_s, vel.v_ned - b.x[3:], params, sigma)
+        return replace(s1, bias=b, u_raw=(event.t_s, vel.v_ned)), info
+    if k is EventKind.POSITION:
+        pos: PositionSample = event.payload  # type: ignore[assignment]
+        return _on_position(state, pos, params), None
     f: FlowMeasurement = event.payload  # type: ignore[assignment]
     return update_flow(state, f.t_meas_s, [w.w_ned for w in f.windows],
                        [w.w_cov_ned for w in f.windows], [w.gain_ned for w in f.windows], params,
                        f.M_ned, f.M_cov_ned)
+
+
+def _on_position(state: FilterState, pos: PositionSample, params: FilterParams) -> FilterState:
+    b = state.bias
+    if b is None:
+        if state.u_raw is None:
+            return state  # no velocity to check yet
+        t_u, u = state.u_raw
+        b = vbias.start(pos.t_meas_s, pos.p_ned, u, t_u, params.bias)
+    else:
+        b = vbias.on_position(b, pos.t_meas_s, pos.p_ned, params.bias)
+    return replace(state, bias=b)
 
 
 @dataclass(frozen=True, eq=False)
@@ -131,6 +156,14 @@ class TerrainEstimate:
     n_flow: int = 0
     n_flow_rejected: int = 0
     n_resets: int = 0
+    bias: BiasState | None = None
+    """the velocity-bias filter (None without a position source): ``bias.bias_ned`` is what the
+    velocity source reads too much; ``v_ned`` above is de-biased already"""
+
+    @property
+    def velocity_bias_ned(self) -> Arr:
+        """(3,) estimated bias of the velocity source (zeros without a position source)"""
+        return np.zeros(3) if self.bias is None else self.bias.x[3:].copy()
 
 
 class TerrainEstimator:
@@ -174,6 +207,11 @@ class TerrainEstimator:
     def add_velocity(self, sample: VelocitySample, sigma_mps: float | None = None) -> None:
         self._insert(Event(sample.t_meas_s, EventKind.VELOCITY, (sample, sigma_mps),
                            next(self._counter)))
+
+    def add_position(self, sample: PositionSample) -> None:
+        """A position (NED, any fixed origin): checks the velocity source, see
+        :mod:`groundstation.core.velocity_bias`."""
+        self._insert(Event(sample.t_meas_s, EventKind.POSITION, sample, next(self._counter)))
 
     def add_flow(self, meas: FlowMeasurement) -> UpdateInfo | None:
         """Apply a flow measurement at its ``t_meas_s``; returns its update diagnostics."""
@@ -297,5 +335,5 @@ def make_estimate(s: FilterState, heading_ned: ArrayLike, p: FilterParams,
         covariance=P.copy(), nis=float("nan") if lf is None else lf.nis,
         innovation=np.zeros(0) if lf is None else lf.innovation, flow_age_s=float(flow_age),
         velocity_age_s=float(vel_age), valid=valid, n_flow=s.n_flow,
-        n_flow_rejected=s.n_flow_rejected, n_resets=s.n_resets)
+        n_flow_rejected=s.n_flow_rejected, n_resets=s.n_resets, bias=s.bias)
 

@@ -25,6 +25,8 @@ class FailsafeKind(enum.Enum):
     """a target failed the output gate (core.gate): the driver sent the safe hold instead"""
     CONTACT = "contact"
     """the vehicle rests on the terrain while commanded (core.contact)"""
+    VELOCITY_SOURCE = "velocity_source"
+    """the velocity disagrees with the position's rate (core.velocity_bias): an alarm only"""
 
 
 @dataclass(frozen=True)

@@ -58,6 +58,7 @@ from groundstation.core.terrain_models import (
     vec,
 )
 from groundstation.core.terrain_params import FilterParams
+from groundstation.core.velocity_bias import BiasState
 
 Arr = NDArray[np.float64]
 
@@ -120,6 +121,11 @@ class FilterState:
     """velocity measurements beyond ``max_speed_mps`` (rejected, never forced through)"""
     n_input_rejected: int = 0
     """IMU inputs beyond ``max_specific_force_mps2`` (ignored)"""
+    bias: BiasState | None = None
+    """the velocity-bias filter, None until the first position (then velocity updates apply the
+    measured velocity minus its estimated bias)"""
+    u_raw: tuple[float, Arr] | None = None
+    """(t, v) of the newest velocity measurement as measured (the bias filter's input)"""
 
 
 def _evolve(s: FilterState, **changes: object) -> FilterState:

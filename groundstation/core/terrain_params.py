@@ -3,7 +3,9 @@ documents the state and the measurements they apply to)."""
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
+
+from groundstation.core.velocity_bias import BiasParams
 
 __all__ = ["FilterParams"]
 
@@ -63,6 +65,9 @@ class FilterParams:
     max_speed_mps: float = 60.0
     """a velocity measurement beyond this is rejected always, never applied by the
     ``reset_after_rejections`` path that lets a persistent, plausible disagreement through"""
+    bias: BiasParams = field(default_factory=BiasParams)
+    """the velocity-bias filter (:mod:`groundstation.core.velocity_bias`), started by the first
+    position measurement"""
 
     def __post_init__(self) -> None:
         positive = ("d_init_m", "rho_sigma_init_1pm", "v_sigma_init_mps", "grad_sigma_init",

@@ -29,6 +29,7 @@ from groundstation.config import Config
 from groundstation.core.contact import ContactVerdict
 from groundstation.core.estimator import TerrainEstimate
 from groundstation.core.types import AttitudeCommand, StatusText
+from groundstation.core.velocity_bias import integrity
 from groundstation.flight.clock import CooperativeClock
 from groundstation.flight.fsm import COMMANDING, Fsm
 from groundstation.flight.pipeline import Pipeline
@@ -38,6 +39,7 @@ from groundstation.flight.preflight import (
     link_identity_checks,
     live_checks,
     run_parameter_checks,
+    velocity_integrity_check,
 )
 from groundstation.flight.records import FlightLog, FlowResult, TickRecord
 from groundstation.flight.requests import Request, RequestKind, RequestResult
@@ -334,6 +336,8 @@ class FlightApp:
         tel = p.telemetry
         self.preflight = live_checks(self.preflight, health, video_health, tel.last_velocity_recv_s,
                                      self.cfg, t)
+        bias = p.vision.bias
+        self.preflight = self.preflight.with_checks([velocity_integrity_check(bias, self.cfg)])
         if self.flight_log is not None:
             self.preflight = self.preflight.with_checks(
                 [flight_log_check(self.flight_log.health(), self.cfg)])
@@ -343,7 +347,8 @@ class FlightApp:
             valid_flow_age_s=t - self.last_valid_flow_recv_s, height_m=tel.height_above_start_m,
             clearance_m=None if est is None else est.d_m,
             lyapunov=p.lyapunov(est, self.supervisor.setpoints),
-            preflight_ok=self.preflight.ok, distance_m=tel.distance_since_engage_m, contact=contact)
+            preflight_ok=self.preflight.ok, distance_m=tel.distance_since_engage_m, contact=contact,
+            velocity_integrity=integrity(bias, self.cfg.estimator.velocity_bias_limit_mps))
 
     # --- link actions -------------------------------------------------------------------------
 

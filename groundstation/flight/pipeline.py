@@ -91,6 +91,7 @@ class Pipeline:
             self.vision.add_velocity(s)
             tel.on_velocity(s)
         elif isinstance(s, PositionSample):
+            self.vision.add_position(s)
             tel.on_position(s)
         elif isinstance(s, BatterySample):
             tel.on_battery(s)
@@ -100,7 +101,7 @@ class Pipeline:
             tel.on_landed(s)
 
     def on_frame(self, frame: VideoFrame) -> FlowResult:
-        return self.vision.add_frame(frame, self.telemetry.velocity_ned)
+        return self.vision.add_frame(frame, self.vision.debiased(self.telemetry.velocity_ned))
 
     def capture_yaw(self) -> None:
         """Hold the current heading (at engage, and at the first attitude)."""
@@ -125,7 +126,7 @@ class Pipeline:
             self.telemetry.distance_since_engage_m = 0.0
         self.telemetry.engaged = mode is CommandMode.FOLLOW
         cmd = self.commander.command(
-            CommandInputs(t_s, mode, estimate, self.telemetry.v_filt, setpoints, truth,
+            CommandInputs(t_s, mode, estimate, self.vision.debiased(self.telemetry.v_filt), setpoints, truth,
                           hold_integrators=self.contact_verdict.suspected)
         )
         self._last_cmd = cmd

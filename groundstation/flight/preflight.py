@@ -10,6 +10,7 @@ import logging
 from dataclasses import dataclass, replace
 
 from groundstation.config import Config
+from groundstation.core.velocity_bias import BiasState, describe, integrity
 from groundstation.flight.records import LogHealth
 from groundstation.ports import (
     AutopilotKind,
@@ -160,6 +161,21 @@ def link_identity_checks(health: LinkHealth, cfg: Config) -> list[Check]:
                             "off (set link.signing_key_file to authenticate the link)" if not keyed else
                             "key configured but this driver does not sign", critical=keyed))
     return checks
+
+
+def velocity_integrity_check(bias: BiasState | None, cfg: Config) -> Check:
+    """The velocity source against the position (issue 13): a WARN, never a FAIL."""
+    name = "velocity integrity"
+    if not cfg.estimator.velocity_bias:
+        return Check(name, False, "off (estimator.velocity_bias = false): velocity flown as measured, "
+                     "unchecked", critical=False)
+    if bias is None:
+        return Check(name, False, "no position source: velocity flown as measured, unchecked",
+                     critical=False)
+    why = integrity(bias, cfg.estimator.velocity_bias_limit_mps)
+    if why is not None:
+        return Check(name, False, why, critical=False)
+    return Check(name, True, describe(bias) + "; flown de-biased", critical=False)
 
 
 def flight_log_check(health: LogHealth, cfg: Config) -> Check:

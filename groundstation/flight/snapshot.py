@@ -9,6 +9,7 @@ import numpy as np
 
 from groundstation.core.frames import quat_to_rot, tilt_of
 from groundstation.core.types import AttitudeCommand, BatterySample, FlightMode
+from groundstation.core.velocity_bias import BiasState, describe
 from groundstation.flight.fsm import FlightState
 from groundstation.flight.preflight import PreflightReport
 from groundstation.flight.records import LogHealth
@@ -83,6 +84,12 @@ class AppSnapshot:
     observations: Observations
     flight_log: LogHealth | None = None
     """the recorder's health (None: no flight log)"""
+    velocity_bias: str = ""
+    """the velocity source's estimated bias against the position (status line, issue 13)"""
+
+
+def bias_status(bias: BiasState | None, enabled: bool) -> str:
+    return describe(bias) if enabled else "off: velocity flown as measured"
 
 
 def build_snapshot(app: FlightApp, t: float, obs: Observations, mode: CommandMode,
@@ -125,4 +132,5 @@ def build_snapshot(app: FlightApp, t: float, obs: Observations, mode: CommandMod
         flow_uv0=None if fl is None else fl.uv0_px, flow_uv1=None if fl is None else fl.uv1_px,
         flow_inliers=None if fl is None else fl.inlier_px, frames_processed=app.stats.frames_processed,
         truth=truth, terrain=app.truth.terrain() if app.truth is not None else (), observations=obs,
-        flight_log=app.flight_log.health() if app.flight_log is not None else None)
+        flight_log=app.flight_log.health() if app.flight_log is not None else None,
+        velocity_bias=bias_status(p.vision.bias, app.cfg.estimator.velocity_bias))

@@ -198,6 +198,9 @@ class Supervisor:
 
         # airborne: the failsafe matrix (policy.py), then each state's own rules
         found = dict(detect_failsafes(self._safety_inputs(obs), self._limits()))
+        if obs.velocity_integrity is not None:  # reported only (issue 13): the flight goes on
+            found[FailsafeKind.VELOCITY_SOURCE] = obs.velocity_integrity
+            self._alarm(t, FailsafeKind.VELOCITY_SOURCE, obs.velocity_integrity)
         acted = self._apply_matrix(t, s, found)
         if acted is not None:
             return acted

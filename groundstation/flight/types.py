@@ -59,6 +59,9 @@ class Observations:
     """distance flown since engaging"""
     contact: ContactVerdict | None = None
     """the ground-contact detector's verdict this iteration (None: not run)"""
+    velocity_integrity: str | None = None
+    """why the velocity source fails its check against the position (None: it passes, or no
+    position source); an alarm in flight, never a failsafe"""
 
 
 @dataclass(frozen=True)

@@ -17,7 +17,8 @@ from groundstation.core.estimator import TerrainEstimate, TerrainEstimator
 from groundstation.core.frameclock import FrameClock
 from groundstation.core.frontend import FlowFrontEnd
 from groundstation.core.latency import LatencyEstimate, LatencyEstimator, choose_latency
-from groundstation.core.types import AttitudeSample, ImuSample, VelocitySample
+from groundstation.core.types import AttitudeSample, ImuSample, PositionSample, VelocitySample
+from groundstation.core.velocity_bias import BiasState
 from groundstation.flight.records import FlowResult
 from groundstation.ports import VideoFrame
 
@@ -58,6 +59,24 @@ class VisionChain:
 
     def add_velocity(self, s: VelocitySample) -> None:
         self.estimator.add_velocity(s)
+
+    def add_position(self, s: PositionSample) -> None:
+        """Checks the velocity source (estimator.velocity_bias); ignored when that is off."""
+        if self.cfg.estimator.velocity_bias:
+            self.estimator.add_position(s)
+
+    @property
+    def bias(self) -> BiasState | None:
+        """The velocity-bias filter's newest state (None without a position source)."""
+        s = self.estimator.state
+        return None if s is None else s.bias
+
+    def debiased(self, v_ned: NDArray[np.float64] | None) -> NDArray[np.float64] | None:
+        """``v_ned`` minus the velocity source's estimated bias (as it is without a position)."""
+        b = self.bias
+        if v_ned is None or b is None:
+            return v_ned
+        return np.asarray(v_ned, dtype=float) - b.x[3:]
 
     def _camera_for(self, image: np.ndarray) -> FlowFrontEnd:
         h, w = image.shape[:2]

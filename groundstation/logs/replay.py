@@ -19,6 +19,7 @@ import cv2
 import numpy as np
 
 from groundstation.config import Config, load_config
+from groundstation.config.root import read_toml
 from groundstation.core.estimator import TerrainEstimate
 from groundstation.core.types import AttitudeCommand
 from groundstation.flight.pipeline import Pipeline
@@ -107,10 +108,21 @@ def _diff(a: Any, b: Any) -> float:
     return float(np.nanmax(d)) if d.size else 0.0
 
 
+def predates(folder: Path) -> list[str]:
+    """Overrides that make a log recorded before a behaviour-changing key replay as it flew: a
+    missing ``estimator.velocity_bias`` (issue 13) means the flight used the velocity as
+    measured."""
+    raw = read_toml(folder / "config.toml")
+    if "velocity_bias" not in raw.get("estimator", {}):
+        return ["estimator.velocity_bias=false"]
+    return []
+
+
 def replay(folder: str | Path, overrides: list[str] | None = None, cfg: Config | None = None) -> ReplayResult:
     folder = Path(folder)
-    recorded = load_config(folder / "config.toml")
-    cfg = cfg or load_config(folder / "config.toml", overrides or [])
+    old = predates(folder)
+    recorded = load_config(folder / "config.toml", old)
+    cfg = cfg or load_config(folder / "config.toml", [*old, *(overrides or [])])
     # set-points and gains come from the log (the operator may have changed them in flight),
     # except those the replay's configuration changes
     keys = ("kp", "kd", "omega_star", "v_star_mps")
