@@ -113,6 +113,7 @@ def summary_text(rep: dict) -> str:
         f"{f(rep['loop_ms_p50'], '.2f')} ms, p99 {f(rep['loop_ms_p99'], '.2f')} ms",
         f"  hover throttle estimated {f(rep.get('hover_throttle_final'))}"
         + (f" (true {f(rep.get('hover_throttle_true'))})" if rep.get("hover_throttle_true") else ""),
+        f"  velocity source: {(rep.get('velocity_bias') or {}).get('status', '-')}",
     ]
     fl = rep.get("flight_log")
     if fl and not fl["ok"]:

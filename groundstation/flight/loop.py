@@ -66,6 +66,10 @@ from groundstation.ports import (
 log = logging.getLogger(__name__)
 
 
+POSITION_WAIT_S = 3.0
+"""a link this young without a position is not yet "no position source" (pre-flight)"""
+
+
 @dataclass
 class LoopStats:
     loop_ms: list[float] = field(default_factory=list)
@@ -137,6 +141,8 @@ class FlightApp:
         if self.flight_log is not None:  # in the first report already (the loop keeps it live)
             self.preflight = self.preflight.with_checks(
                 [flight_log_check(self.flight_log.health(), self.cfg)])
+        self.preflight = self.preflight.with_checks(
+            [velocity_integrity_check(self.pipeline.vision.bias, self.cfg, waiting=True)])
         ht = self.preflight.hover_throttle
         self.link.set_hover_throttle(ht, self.pipeline.hover_thrust_n)
         self.pipeline.commander.set_hover_throttle(ht)
@@ -337,7 +343,8 @@ class FlightApp:
         self.preflight = live_checks(self.preflight, health, video_health, tel.last_velocity_recv_s,
                                      self.cfg, t)
         bias = p.vision.bias
-        self.preflight = self.preflight.with_checks([velocity_integrity_check(bias, self.cfg)])
+        self.preflight = self.preflight.with_checks(
+            [velocity_integrity_check(bias, self.cfg, waiting=t - self.t_start_s < POSITION_WAIT_S)])
         if self.flight_log is not None:
             self.preflight = self.preflight.with_checks(
                 [flight_log_check(self.flight_log.health(), self.cfg)])

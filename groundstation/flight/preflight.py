@@ -163,12 +163,16 @@ def link_identity_checks(health: LinkHealth, cfg: Config) -> list[Check]:
     return checks
 
 
-def velocity_integrity_check(bias: BiasState | None, cfg: Config) -> Check:
-    """The velocity source against the position (issue 13): a WARN, never a FAIL."""
+def velocity_integrity_check(bias: BiasState | None, cfg: Config, waiting: bool = False) -> Check:
+    """The velocity source against the position (issue 13): a WARN, never a FAIL. ``waiting``:
+    the link is young, no position yet is not yet "no position source"."""
     name = "velocity integrity"
     if not cfg.estimator.velocity_bias:
         return Check(name, False, "off (estimator.velocity_bias = false): velocity flown as measured, "
                      "unchecked", critical=False)
+    if bias is None and waiting:
+        return Check(name, None, "waiting for a position to check the velocity against (none "
+                     "yet: flown as measured until one comes)", critical=False)
     if bias is None:
         return Check(name, False, "no position source: velocity flown as measured, unchecked",
                      critical=False)

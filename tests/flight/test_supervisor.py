@@ -237,3 +237,20 @@ def test_arm_refused_before_ready(rig):
     assert fsm.state is FlightState.CONNECTED
     r = sup.request(Request(RequestKind.ARM), obs(veh, 0.2, preflight_ok=False))
     assert not r.accepted and "pre-flight" in r.reason
+
+
+def test_velocity_source_disagreement_is_an_alarm_not_a_failsafe(rig):
+    """Issue 13 §1: the velocity failing its check against the position raises one alarm event
+    per episode while following; the flight goes on (no command change)."""
+    cfg, fsm, veh, sup = rig
+    t = fly_to_following(cfg, fsm, veh, sup)
+    why = "position and velocity disagree: NIS 80.0 > gate 21.1"
+    for k in range(5):
+        assert sup.step(obs(veh, t + 0.1 * k, velocity_integrity=why)) is CommandMode.FOLLOW
+    alarms = [f for f in sup.failsafes if f.kind is FailsafeKind.VELOCITY_SOURCE]
+    assert len(alarms) == 1 and alarms[0].alarm and alarms[0].reason == why
+    assert fsm.state is FlightState.FOLLOWING
+    assert sup.step(obs(veh, t + 1.0)) is CommandMode.FOLLOW  # cleared
+    assert sup.step(obs(veh, t + 1.1, velocity_integrity=why)) is CommandMode.FOLLOW
+    assert len([f for f in sup.failsafes if f.kind is FailsafeKind.VELOCITY_SOURCE]) == 2
+    assert all(f.alarm for f in sup.failsafes)
