@@ -16,7 +16,7 @@ from __future__ import annotations
 import bisect
 import enum
 import itertools
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from typing import cast
 
 import numpy as np
@@ -31,6 +31,7 @@ from groundstation.core.terrain_filter import (
     FilterState,
     UpdateInfo,
     apply_imu,
+    evolve,
     initial_state,
     propagate,
     set_attitude,
@@ -86,7 +87,7 @@ def step(state: FilterState, event: Event,
         else:
             b = vbias.on_velocity(b, event.t_s, vel.v_ned, params.bias)
             s1, info = update_velocity(state, event.t_s, vel.v_ned - b.x[3:], params, sigma)
-        return replace(s1, bias=b, u_raw=(event.t_s, vel.v_ned)), info
+        return evolve(s1, bias=b, u_raw=(event.t_s, vel.v_ned)), info
     if k is EventKind.POSITION:
         pos: PositionSample = event.payload  # type: ignore[assignment]
         return _on_position(state, pos, params), None
@@ -105,7 +106,7 @@ def _on_position(state: FilterState, pos: PositionSample, params: FilterParams) 
         b = vbias.start(pos.t_meas_s, pos.p_ned, u, t_u, params.bias)
     else:
         b = vbias.on_position(b, pos.t_meas_s, pos.p_ned, params.bias)
-    return replace(state, bias=b)
+    return evolve(state, bias=b)
 
 
 @dataclass(frozen=True, eq=False)

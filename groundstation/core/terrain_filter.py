@@ -62,7 +62,8 @@ from groundstation.core.velocity_bias import BiasState
 
 Arr = NDArray[np.float64]
 
-__all__ = ["FilterParams", "FilterState", "UpdateInfo", "apply_imu", "chi2_gate", "flow_measurement_noise",
+__all__ = ["FilterParams", "FilterState", "UpdateInfo", "apply_imu", "chi2_gate", "evolve",
+           "flow_measurement_noise",
            "initial_state", "matrix_measurement_noise", "propagate", "set_attitude", "update_flow",
            "update_velocity"]
 
@@ -134,6 +135,10 @@ def _evolve(s: FilterState, **changes: object) -> FilterState:
     new.__dict__.update(s.__dict__)
     new.__dict__.update(changes)
     return new
+
+
+evolve = _evolve
+"""the same, for the estimator's event step (which keeps the bias filter's state in this one)"""
 
 
 @lru_cache(maxsize=64)
