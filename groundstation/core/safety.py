@@ -29,6 +29,8 @@ class FailsafeKind(enum.Enum):
     HEARTBEAT_STALE = "heartbeat_stale"
     """no HEARTBEAT for a while, other messages arriving: the link is up, but the vehicle's mode
     (the pilot's switch) and armed state are not seen; an alarm only"""
+    VELOCITY_SOURCE = "velocity_source"
+    """the velocity disagrees with the position's rate (core.velocity_bias): an alarm only"""
 
 
 @dataclass(frozen=True)

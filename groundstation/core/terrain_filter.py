@@ -58,10 +58,12 @@ from groundstation.core.terrain_models import (
     vec,
 )
 from groundstation.core.terrain_params import FilterParams
+from groundstation.core.velocity_bias import BiasState
 
 Arr = NDArray[np.float64]
 
-__all__ = ["FilterParams", "FilterState", "UpdateInfo", "apply_imu", "chi2_gate", "flow_measurement_noise",
+__all__ = ["FilterParams", "FilterState", "UpdateInfo", "apply_imu", "chi2_gate", "evolve",
+           "flow_measurement_noise",
            "initial_state", "matrix_measurement_noise", "propagate", "set_attitude", "update_flow",
            "update_velocity"]
 
@@ -120,6 +122,11 @@ class FilterState:
     """velocity measurements beyond ``max_speed_mps`` (rejected, never forced through)"""
     n_input_rejected: int = 0
     """IMU inputs beyond ``max_specific_force_mps2`` (ignored)"""
+    bias: BiasState | None = None
+    """the velocity-bias filter, None until the first position (then velocity updates apply the
+    measured velocity minus its estimated bias)"""
+    u_raw: tuple[float, Arr] | None = None
+    """(t, v) of the newest velocity measurement as measured (the bias filter's input)"""
 
 
 def _evolve(s: FilterState, **changes: object) -> FilterState:
@@ -128,6 +135,10 @@ def _evolve(s: FilterState, **changes: object) -> FilterState:
     new.__dict__.update(s.__dict__)
     new.__dict__.update(changes)
     return new
+
+
+evolve = _evolve
+"""the same, for the estimator's event step (which keeps the bias filter's state in this one)"""
 
 
 @lru_cache(maxsize=64)

@@ -200,6 +200,9 @@ class Supervisor:
         found = dict(detect_failsafes(self._safety_inputs(obs), self._limits()))
         if FailsafeKind.HEARTBEAT_STALE in found:  # in every airborne state: an alarm only
             self._alarm(t, FailsafeKind.HEARTBEAT_STALE, found[FailsafeKind.HEARTBEAT_STALE])
+        if obs.velocity_integrity is not None:  # reported only (issue 13): the flight goes on
+            found[FailsafeKind.VELOCITY_SOURCE] = obs.velocity_integrity
+            self._alarm(t, FailsafeKind.VELOCITY_SOURCE, obs.velocity_integrity)
         acted = self._apply_matrix(t, s, found)
         if acted is not None:
             return acted
