@@ -20,9 +20,11 @@ from typing import Any
 import viser
 
 from groundstation.flight.requests import Request, RequestKind, RequestResult
+from groundstation.flight.snapshot import AppSnapshot
 from groundstation.flight.validation import check_gains, check_setpoints, region_for
 from web.access import AccessControl, Handover
 from web.panels import AMBER, GREEN, GREY, RED, badge
+from web.readiness import FlightButtonsView, controls_view
 
 log = logging.getLogger(__name__)
 
@@ -106,14 +108,19 @@ class TabControls:
             self.height = gui.add_number(
                 "Take-off height (m)", float(self.cfg.flight.takeoff_height_m), step=0.1, order=22.0
             )
-            self.takeoff = gui.add_button("Take off", order=23.0)
+            view = controls_view(snap)
+            self.takeoff = gui.add_button(
+                "Take off", order=23.0, disabled=view.takeoff.disabled, hint=view.takeoff.hint
+            )
             self._on(
                 self.takeoff,
                 lambda: self._send(RequestKind.TAKEOFF, {"height_m": _num(self.height)}),
             )
             self.engage = gui.add_button(
-                "Engage", color="green", order=24.0, hint="terrain following with the gains in use"
+                "Engage", color="green", order=24.0, disabled=view.engage.disabled,
+                hint=view.engage.hint,
             )
+            self._view: FlightButtonsView = view
             self._on(
                 self.engage,
                 lambda: self._send(RequestKind.ENGAGE, override=bool(self.override.value)),
@@ -154,6 +161,7 @@ class TabControls:
             )
         for h in (self.kp, self.kd, self.override):
             self._on(h, self._update_region, update=True)
+        self._on(self.override, lambda: self.refresh_buttons(self.app.snapshot()), update=True)
         for h in (self.omega, self.vstar):
             self._on(h, self._update_setpoints, update=True)
         self._update_region()
@@ -170,6 +178,21 @@ class TabControls:
             fn()
 
         (handle.on_update if update else handle.on_click)(cb)
+
+    # --- readiness ----------------------------------------------------------------------------
+
+    def refresh_buttons(self, s: AppSnapshot | None) -> None:
+        """Take off and Engage disabled, with the reason as their hint, until their readiness
+        passes (:func:`web.readiness.controls_view`); only what changed is sent."""
+        view = controls_view(s, bool(self.override.value))
+        with self._lock:
+            old, self._view = self._view, view
+        for handle, new, was in ((self.takeoff, view.takeoff, old.takeoff),
+                                 (self.engage, view.engage, old.engage)):
+            if new.disabled != was.disabled:
+                handle.disabled = new.disabled
+            if new.hint != was.hint:
+                handle.hint = new.hint
 
     # --- access -----------------------------------------------------------------------------------
 

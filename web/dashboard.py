@@ -25,7 +25,7 @@ import viser
 
 from groundstation.config.web import WebConfig
 from groundstation.flight.snapshot import AppSnapshot
-from web import camera, panels
+from web import camera, panels, readiness
 from web._viser_infra import client_handshake, start_guarded_server
 from web.access import AccessControl, Handover, Token, check_bind, resolve_token
 from web.controls import Containers, TabControls
@@ -166,6 +166,8 @@ class Dashboard:
         flight = gui.add_folder("Flight", order=4.0)
         with flight:
             self.gains_in_use = _Text(gui.add_html("", order=19.0))
+            # beside the buttons (orders 20-26, per tab): why Take off / Engage are disabled
+            self.readiness = _Text(gui.add_html(readiness.readiness_html(None), order=25.5))
         tuning = gui.add_folder("Set-points and gains", order=5.0, expand_by_default=True)
         # Abort and a one-line status in a small floating panel: always in view, whatever the
         # control panel's scroll position
@@ -362,7 +364,15 @@ class Dashboard:
         n += self.link.set(panels.link_html(s))
         n += self.video.set(panels.video_html(s))
         n += self.preflight.set(panels.preflight_html(s))
+        n += self.readiness.set(readiness.readiness_html(s))
         self.stats.text_updates += n
+        with self._tabs_lock:
+            tabs = list(self.tabs.values())
+        for t in tabs:
+            try:
+                t.refresh_buttons(s)
+            except Exception:  # a tab closing meanwhile
+                log.debug("buttons of tab #%d not refreshed", t.cid, exc_info=True)
 
 
 def _has_cookie(header: str, name: str, value: str) -> bool:

@@ -51,9 +51,13 @@ def _rows(rows: list[tuple[str, str]]) -> str:
     return f"<table style='font-size:0.85em;border-collapse:collapse'>{body}</table>"
 
 
+ABSENT = "—"
+"""what is shown for a value that is not known or not valid: never a number"""
+
+
 def _num(v: float | None, fmt: str = ".2f", unit: str = "") -> str:
     if v is None or not math.isfinite(v):
-        return "–"
+        return ABSENT
     return f"{v:{fmt}}{(' ' + unit) if unit else ''}"
 
 
@@ -69,7 +73,7 @@ def waiting_html() -> str:
 
 def status_html(s: AppSnapshot, control: str) -> str:
     colour = _STATE_COLOUR.get(s.state, GREY)
-    mode = s.vehicle_mode.value if s.vehicle_mode is not None else "–"
+    mode = s.vehicle_mode.value if s.vehicle_mode is not None else ABSENT
     armed = badge("ARMED", RED, "armed") if s.armed else badge("disarmed", GREY, "armed")
     rows = [
         (
@@ -108,15 +112,17 @@ def failsafe_notice(f: Any) -> tuple[str, str]:
 def glance_html(s: AppSnapshot) -> str:
     """The one line next to the Abort button: state, vehicle mode, armed."""
     colour = _STATE_COLOUR.get(s.state, GREY)
-    mode = s.vehicle_mode.value if s.vehicle_mode is not None else "–"
+    mode = s.vehicle_mode.value if s.vehicle_mode is not None else ABSENT
     armed = badge("ARMED", RED) if s.armed else badge("disarmed", GREY)
-    d = "" if s.estimate is None else f" · d {s.estimate.d_m:.2f} m"
-    return f"<div>{badge(s.state.value, colour)} {escape(mode)} {armed}{d}</div>"
+    e = s.estimate
+    d = f"{e.d_m:.2f} m" if e is not None and e.valid else ABSENT
+    return (f"<div>{badge(s.state.value, colour)} {escape(mode)} {armed} · "
+            f"d <span data-testid='glance-d'>{d}</span></div>")
 
 
 def battery_text(b: Any) -> str:
     if b is None:
-        return "–"
+        return ABSENT
     parts = [f"{b.voltage_v:.2f} V"]
     if getattr(b, "current_a", -1.0) >= 0:
         parts.append(f"{b.current_a:.1f} A")
@@ -131,7 +137,7 @@ def link_html(s: AppSnapshot) -> str:
     h = s.link
     hb_colour = GREEN if h.heartbeat_age_s < 1.5 else (AMBER if h.heartbeat_age_s < 3.0 else RED)
     top = sorted(h.rates_hz.items(), key=lambda kv: -kv[1])[:6]
-    rates = ", ".join(f"{escape(k)} {v:.0f}" for k, v in top) or "–"
+    rates = ", ".join(f"{escape(k)} {v:.0f}" for k, v in top) or ABSENT
     rows = [
         (
             "heartbeat",
@@ -172,28 +178,33 @@ def estimator_html(s: AppSnapshot) -> str:
     if e is None:
         rows = [("estimate", "none yet")]
     else:
-        valid = badge("valid", GREEN) if e.valid else badge("not valid", AMBER)
-        margin_colour = (
-            RED if e.clearance_margin_m < 0 else (AMBER if e.clearance_margin_m < 0.3 else GREEN)
-        )
+        ok = e.valid
+
+        def v(x: float | None) -> float | None:
+            return x if ok else None  # not valid: every value absent, never a number
+
+        valid = (badge("valid", GREEN, "est-valid") if ok
+                 else badge("not valid", AMBER, "est-valid") + f" <small>{escape(e.invalid_reason)}</small>")
+        m = e.clearance_margin_m
+        margin_colour = GREY if not ok else (RED if m < 0 else (AMBER if m < 0.3 else GREEN))
+        d = _num(v(e.d_m), ".2f", "m")
         rows = [
-            (
-                "d (d*)",
-                f'<span data-testid="est-d">{_num(e.d_m, ".2f")}</span> m ({d_star:.2f} m) {valid}',
-            ),
-            ("ḋ", _num(e.d_dot_mps, "+.2f", "m/s")),
-            ("w_x (ω*)", f"{_num(e.w_x, '+.3f')} ({s.omega_star:.3f}) 1/s"),
-            ("w_z", _num(e.w_z, "+.3f", "1/s")),
-            ("slope", f"{_num(e.slope_deg, '.1f')} ± {_num(e.slope_sigma_deg, '.1f')} °"),
-            ("Lyapunov L (15)", _num(e.lyapunov, ".3g")),
+            ("d (d*)", f'<span data-testid="est-d">{d}</span> ({d_star:.2f} m) {valid}'),
+            ("ḋ", _num(v(e.d_dot_mps), "+.2f", "m/s")),
+            ("w_x (ω*)", f"{_num(v(e.w_x), '+.3f')} ({s.omega_star:.3f}) 1/s"),
+            ("w_z", _num(v(e.w_z), "+.3f", "1/s")),
+            ("slope", f"{_num(v(e.slope_deg), '.1f')} ± {_num(v(e.slope_sigma_deg), '.1f')} °"),
+            ("Lyapunov L (15)", _num(v(e.lyapunov), ".3g")),
             (
                 "clearance margin",
-                f"<span style='color:{margin_colour}'>"
-                f"{_num(e.clearance_margin_m, '+.2f', 'm')}</span>",
+                f"<span data-testid='est-margin' style='color:{margin_colour}'>"
+                f"{_num(v(m), '+.2f', 'm')}</span>",
             ),
         ]
     rows += [
-        ("thrust / tilt", f"{_num(s.thrust_n, '.2f', 'N')} / {_num(s.tilt_deg, '.1f', '°')}"),
+        # the command in force only (None while nothing is streamed: not the last one sent)
+        ("thrust / tilt", f"<span data-testid='thrust-tilt'>{_num(s.thrust_n, '.2f', 'N')} / "
+                          f"{_num(s.tilt_deg, '.1f', '°')}</span>"),
         ("hover throttle", _num(s.hover_throttle, ".3f")),
     ]
     if s.truth is not None:
@@ -211,7 +222,7 @@ def truth_text(truth: Any) -> str:
         parts.append(f"w ({float(w[0]):+.3f}, {float(w[2]):+.3f}) 1/s")
     if getattr(truth, "collided", False):
         parts.append(badge("COLLIDED", RED))
-    return "<small>" + " · ".join(parts) + "</small>" if parts else "–"
+    return "<small>" + " · ".join(parts) + "</small>" if parts else ABSENT
 
 
 def gains_html(s: AppSnapshot) -> str:

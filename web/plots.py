@@ -1,8 +1,11 @@
 """Live plots (uplot): d with d*, w_x with ω*, w_z, thrust and tilt over a sliding window.
 
 Samples go into a fixed-size ring of float64 columns (one row per new snapshot); a refresh sends the
-rows inside the window. Values not known yet (no estimate, no command) repeat the last known value
-(0 before the first), because uplot's auto-range cannot skip NaN.
+rows inside the window. A value that is not valid (an estimate on the ground, without usable flow or
+attitude) or not in force (no command streamed) is NaN, never a number: uplot leaves it out of its
+auto-range and draws nothing for it (viser hands it Float64Arrays, where there is no null: uplot
+then joins the two valid ends of a gap with a straight line once valid values resume in view;
+a series all NaN in the window is drawn empty).
 """
 
 from __future__ import annotations
@@ -43,9 +46,8 @@ class History:
     """Ring buffer of plotted values, one row per snapshot time."""
 
     def __init__(self, capacity: int) -> None:
-        self._buf = np.zeros((capacity, N_COLS))
+        self._buf = np.full((capacity, N_COLS), np.nan)
         self._n = 0
-        self._last = np.zeros(N_COLS)
         self.t0: float | None = None
         self._last_t = -np.inf
 
@@ -60,21 +62,21 @@ class History:
         self._last_t = s.t_s
         if self.t0 is None:
             self.t0 = s.t_s
-        row = self._last.copy()
+        row = np.full(N_COLS, np.nan)
         row[T] = s.t_s - self.t0
         row[D_STAR] = s.d_star_m
         row[W_STAR] = s.omega_star
         e = s.estimate
-        if e is not None:
+        if e is not None and e.valid:
             row[D], row[WX], row[WZ] = e.d_m, e.w_x, e.w_z
         c = getattr(s.truth, "clearance_m", None) if s.truth is not None else None
-        row[D_TRUE] = c if c is not None else row[D]
+        if c is not None:
+            row[D_TRUE] = c
         if s.thrust_n is not None:
             row[THRUST] = s.thrust_n
         if s.tilt_deg is not None:
             row[TILT] = s.tilt_deg
-        row[~np.isfinite(row)] = self._last[~np.isfinite(row)]
-        self._last = row
+        row[~np.isfinite(row)] = np.nan  # an infinity is not a value either
         self._buf[self._n % len(self._buf)] = row
         self._n += 1
         return True

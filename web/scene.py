@@ -213,6 +213,7 @@ class Scene:
         self.truth_vehicle: Any = None
         self.truth_normal: Any = None
         self.terrain_drawn = False
+        self._estimate_shown = False
         self.updates = 0
         server.initial_camera.position = (-2.2, -2.6, -2.2)
         server.initial_camera.look_at = (1.0, 0.0, -0.6)
@@ -277,7 +278,13 @@ class Scene:
     def _update_geometry(self, s: AppSnapshot) -> None:
         e = s.estimate
         zero = np.zeros(3)
-        if e is not None and s.position_ned is not None and math.isfinite(e.d_m) and e.d_m > 0:
+        shown = (e is not None and e.valid and s.position_ned is not None and math.isfinite(e.d_m)
+                 and e.d_m > 0)
+        if not shown and self._estimate_shown:  # not valid: no normal, cone or plane drawn
+            self.normal.points = self.cone.points = np.zeros((1, 2, 3), dtype=np.float32)
+            self.est_plane.visible = False
+        self._estimate_shown = shown
+        if shown and e is not None:
             n = normalize(e.normal_ned) if np.linalg.norm(e.normal_ned) > 1e-9 else E3
             self.normal.points = np.array([[zero, e.d_m * n]], dtype=np.float32)
             axis = self._window_axis(n)

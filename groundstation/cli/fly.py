@@ -21,10 +21,12 @@ from groundstation.cli.sim import (
 from groundstation.config import load_config
 from groundstation.flight.fsm import AIRBORNE, FlightState
 from groundstation.flight.plan import Plan
+from groundstation.flight.readiness import Readiness, blocking
 from groundstation.flight.requests import Request, RequestKind
 
 HELP = """commands: arm | disarm [force] | takeoff [HEIGHT_M] | engage [override] | disengage |
-          land | abort | gains KP KD [override] | setpoints OMEGA_STAR V_STAR | status | quit"""
+          land | abort | gains KP KD [override] | setpoints OMEGA_STAR V_STAR | status | ready | quit
+          (ready: every take-off and engage check; a refused take-off or engage names the failing ones)"""
 
 
 def register(p: argparse.ArgumentParser) -> None:
@@ -76,9 +78,15 @@ def _parse(line: str) -> Request | str | None:
             )
     except (IndexError, ValueError):
         return f"bad arguments for {w!r}\n{HELP}"
-    if w in ("status", "quit", "help"):
+    if w in ("status", "ready", "quit", "help"):
         return w
     return f"unknown command {w!r}\n{HELP}"
+
+
+def readiness_text(what: str, checks: Readiness) -> str:
+    """``engage: not ready`` and one line per check (the same checks the supervisor refuses with)."""
+    head = f"{what}: {'not ready' if blocking(checks) else 'ready'}"
+    return "\n".join([head, *(f"  [{'ok' if c.ok else 'NO'}] {c.text()}" for c in checks)])
 
 
 def _terminal(app: object, stop: threading.Event) -> None:
@@ -97,11 +105,18 @@ def _terminal(app: object, stop: threading.Event) -> None:
             if s is not None:
                 est = s.estimate
                 mode = s.vehicle_mode.value if s.vehicle_mode else "-"
+                d = f"{est.d_m:.2f} m" if est is not None and est.valid else (
+                    f"— ({est.invalid_reason})" if est is not None else "—")
                 print(
                     f"{s.state.value} ({s.state_reason}); mode {mode}"
-                    f", armed {s.armed}; d {est.d_m if est else float('nan'):.2f} m; "
+                    f", armed {s.armed}; d {d}; "
                     f"heartbeat {s.link.heartbeat_age_s:.1f} s; video {s.video.fps:.1f} fps"
                 )
+        elif cmd == "ready":
+            s = app.snapshot()  # type: ignore[attr-defined]
+            if s is not None:
+                print(readiness_text("take-off", s.takeoff_ready))
+                print(readiness_text("engage", s.engage_ready), flush=True)
         elif isinstance(cmd, str):
             print(cmd)
         else:

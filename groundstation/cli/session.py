@@ -86,6 +86,7 @@ class FlightRun:
     exit_reason: ExitReason | None = None
     on_tick: Callable[[FlightApp], None] | None = None
     _armed_at: int | None = None
+    _said_not_ready: bool = False
 
     def _plan_step(self) -> None:
         app = self.app
@@ -99,6 +100,7 @@ class FlightRun:
         disarmed = self._armed_at is not None and any(
             tr.new is FlightState.DISARMED for tr in app.fsm.transitions[self._armed_at :]
         )
+        snap = app.snapshot()
         req = self.plan.step(
             app.clock.now(),
             app.fsm.state,
@@ -106,13 +108,17 @@ class FlightRun:
             app.pipeline.telemetry.distance_since_engage_m,
             last,
             disarmed,
+            takeoff_ready=snap.takeoff_ready if snap is not None else (),
+            engage_ready=snap.engage_ready if snap is not None else (),
         )
+        if self.plan.exit_reason is ExitReason.NOT_READY and not self._said_not_ready:
+            self._said_not_ready = True
+            log.warning("plan: %s", self.plan.detail)
         if req is not None:
             res = app.request(Request(req.kind, req.values, req.override, source="plan"))
             if not res.accepted:
                 log.warning("plan request %s refused: %s", req.kind.value, res.reason)
-                if self.plan.step_name is PlanStep.FOLLOWING and req.kind.value == "engage":
-                    self.plan.finish(ExitReason.ERROR, f"engage refused: {res.reason}")
+                self.plan.on_refused(req.kind)
         est = app.current.estimate
         if est is not None and app.fsm.state is FlightState.FOLLOWING:
             self.normals.append((app.clock.now(), np.asarray(est.normal_ned, dtype=float)))
@@ -240,7 +246,8 @@ class FlightRun:
 def plan_duration_s(cfg: Config) -> float:
     """A generous upper bound on a scripted flight's duration."""
     f = cfg.flight
-    return f.arm_timeout_s + f.takeoff_timeout_s + f.settle_s + f.follow_time_s + f.land_timeout_s + 10.0
+    return (f.arm_timeout_s + f.takeoff_timeout_s + f.settle_s + 2.0 * f.ready_wait_s + f.follow_time_s
+            + f.land_timeout_s + 10.0)
 
 
 def start_sim_flight(

@@ -114,6 +114,8 @@ def summary_text(rep: dict) -> str:
         f"  hover throttle estimated {f(rep.get('hover_throttle_final'))}"
         + (f" (true {f(rep.get('hover_throttle_true'))})" if rep.get("hover_throttle_true") else ""),
     ]
+    if rep.get("plan_detail") and rep["exit_reason"] != ExitReason.COMPLETED.value:
+        lines.append(f"  plan: {rep['plan_detail']}")  # e.g. why take-off or engage was not ready
     fl = rep.get("flight_log")
     if fl and not fl["ok"]:
         lines.append(f"  FLIGHT LOG INCOMPLETE: {fl['write_errors']} write errors, {fl['records_dropped']} "

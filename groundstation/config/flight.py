@@ -45,6 +45,14 @@ class FlightConfig:
     )
     arm_retry_s: float = param(2.5, lo=0.5, hi=30.0, unit="s")
     settle_s: float = param(2.0, lo=0.0, hi=60.0, unit="s", doc="plan: hover this long before engaging")
+    engage_flow_valid_s: float = param(
+        1.0, lo=0.0, hi=30.0, unit="s",
+        doc="engage is refused until the flow has been usable this long without a gap (readiness)",
+    )
+    ready_wait_s: float = param(
+        15.0, lo=0.0, hi=600.0, unit="s",
+        doc="plan: wait this long for take-off and engage readiness, then give up with the reasons",
+    )
     follow_time_s: float = param(45.0, lo=1.0, hi=3600.0, unit="s", doc="plan: follow this long")
     follow_distance_m: float = param(
         0.0, lo=0.0, hi=10000.0, unit="m", doc="plan: or until this distance is flown (0 = time only)"

@@ -39,6 +39,7 @@ from groundstation.flight.preflight import (
     live_checks,
     run_parameter_checks,
 )
+from groundstation.flight.readiness import flow_valid_for_s, update_flow_streak
 from groundstation.flight.records import FlightLog, FlowResult, TickRecord
 from groundstation.flight.requests import Request, RequestKind, RequestResult
 from groundstation.flight.snapshot import AppSnapshot, build_snapshot
@@ -104,6 +105,8 @@ class FlightApp:
         self.current = FrameState()
         self.last_frame_recv_s = -1e18
         self.last_valid_flow_recv_s = -1e18
+        self.flow_valid_since_s: float | None = None
+        """when the current run of usable flow started (readiness.update_flow_streak)"""
         self._latencies = LatencyLog()
         self._lock = threading.RLock()
         self._actions: queue.Queue[Action | None] = queue.Queue()
@@ -305,6 +308,9 @@ class FlightApp:
         flow = self.pipeline.on_frame(frame)
         self.stats.frames_processed += 1
         self.last_frame_recv_s = frame.t_recv_s
+        self.flow_valid_since_s = update_flow_streak(
+            self.flow_valid_since_s, frame.t_recv_s, flow.usable, self.last_valid_flow_recv_s,
+            self.cfg.failsafe.video_stale_s)
         if flow.usable:
             self.last_valid_flow_recv_s = frame.t_recv_s
         if self.flight_log is not None:
@@ -337,13 +343,17 @@ class FlightApp:
         if self.flight_log is not None:
             self.preflight = self.preflight.with_checks(
                 [flight_log_check(self.flight_log.health(), self.cfg)])
+        flow_age = t - self.last_valid_flow_recv_s
         return Observations(
             t_s=t, status=self.link.status, heartbeat_age_s=health.heartbeat_age_s,
             telemetry_age_s=t - tel.last_attitude_recv_s, frame_age_s=t - self.last_frame_recv_s,
-            valid_flow_age_s=t - self.last_valid_flow_recv_s, height_m=tel.height_above_start_m,
+            valid_flow_age_s=flow_age, height_m=tel.height_above_start_m,
             clearance_m=None if est is None else est.d_m,
             lyapunov=p.lyapunov(est, self.supervisor.setpoints),
-            preflight_ok=self.preflight.ok, distance_m=tel.distance_since_engage_m, contact=contact)
+            preflight_ok=self.preflight.ok, distance_m=tel.distance_since_engage_m, contact=contact,
+            flow_valid_for_s=flow_valid_for_s(self.flow_valid_since_s, t, flow_age,
+                                              self.cfg.failsafe.video_stale_s),
+            estimate_valid=est is not None and bool(est.valid))
 
     # --- link actions -------------------------------------------------------------------------
 

@@ -1,6 +1,7 @@
 """Operator requests (dashboard, CLI, plan), decided: each is checked against the flight state, the
 theory (gains inside region (23), set-points) and the vehicle, and either refused with a reason the
-operator sees or accepted with the one effect the supervisor then carries out.
+operator sees or accepted with the one effect the supervisor then carries out. Take-off and engage
+are refused while a check of their readiness fails (:mod:`groundstation.flight.readiness`).
 
 Pure: :func:`decide` reads the state it is given and returns a :class:`Decision`; it changes
 nothing. :meth:`groundstation.flight.supervisor.Supervisor.request` applies the effect.
@@ -14,6 +15,7 @@ from groundstation.config import Config
 from groundstation.config.flight import TakeoffMethod
 from groundstation.core.types import FlightMode
 from groundstation.flight.fsm import AIRBORNE, FlightState
+from groundstation.flight.readiness import engage_readiness, refusal, takeoff_readiness
 from groundstation.flight.records import Setpoints
 from groundstation.flight.requests import Request, RequestKind, RequestResult
 from groundstation.flight.types import Action, ActionKind, Observations
@@ -112,6 +114,9 @@ def decide(req: Request, state: FlightState, obs: Observations, sp: Setpoints, c
     if k is RequestKind.TAKEOFF:
         if s is not FlightState.ARMED:
             return _refuse(f"cannot take off in state {s.value} (arm first)")
+        why = refusal("take-off", takeoff_readiness(s, obs, cfg))
+        if why:
+            return _refuse(why)
         h = float(req.values.get("height_m", cfg.flight.takeoff_height_m))
         if not 0.2 <= h <= 50.0:
             return _refuse(f"take-off height {h} m outside [0.2, 50] m")
@@ -121,9 +126,9 @@ def decide(req: Request, state: FlightState, obs: Observations, sp: Setpoints, c
     if k is RequestKind.ENGAGE:
         if s is not FlightState.HOVER:
             return _refuse(f"cannot engage in state {s.value} (take off first)")
-        why = check_gains(sp.kp, sp.kd, cfg.control, cfg.window, req.override)
+        why = refusal("engage", engage_readiness(s, obs, sp, cfg, req.override), req.override)
         if why:
-            return _refuse(f"engage refused: {why}")
+            return _refuse(why)
         return _accept(
             "terrain following",
             Engage("operator engage" + (" (override of region (23))" if req.override else "")),

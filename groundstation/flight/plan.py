@@ -1,5 +1,9 @@
 """Scripted flights for repeatable tests (``--plan auto`` or a TOML plan): arm, take off, settle,
-engage, follow for a time or distance, land, disarm; any failsafe ends the plan (issue 6 §4)."""
+engage, follow for a time or distance, land, disarm; any failsafe ends the plan (issue 6 §4).
+
+Take-off and engage wait for their readiness (:mod:`groundstation.flight.readiness`, the checks the
+supervisor refuses with) up to ``flight.ready_wait_s``; then the plan gives up with the reasons
+(``ExitReason.NOT_READY``): on the ground it disarms, in the air it lands."""
 
 from __future__ import annotations
 
@@ -8,6 +12,7 @@ from dataclasses import dataclass
 
 from groundstation.config.flight import FlightConfig
 from groundstation.flight.fsm import FlightState
+from groundstation.flight.readiness import Readiness, refusal
 from groundstation.flight.requests import Request, RequestKind
 from groundstation.flight.types import ExitReason
 
@@ -15,8 +20,12 @@ from groundstation.flight.types import ExitReason
 class PlanStep(enum.Enum):
     WAIT_READY = "wait_ready"
     ARMING = "arming"
+    TAKEOFF_READY = "takeoff_ready"
+    """armed: waiting for the take-off readiness"""
     TAKING_OFF = "taking_off"
     SETTLING = "settling"
+    ENGAGE_READY = "engage_ready"
+    """settled: waiting for the engage readiness"""
     FOLLOWING = "following"
     LANDING = "landing"
     DONE = "done"
@@ -39,6 +48,8 @@ class Plan:
     _failsafe_seen: int = 0
     _t_following: float | None = None
     """when the state machine was first seen FOLLOWING in the follow step"""
+    _t_wait: float = 0.0
+    """when the current readiness wait began (a refused request goes back to it)"""
 
     def _to(self, t: float, step: PlanStep) -> None:
         self.step_name = step
@@ -50,10 +61,30 @@ class Plan:
             self.exit_reason = reason
             self.detail = detail
 
+    def on_refused(self, kind: RequestKind) -> None:
+        """The supervisor refused the plan's take-off or engage (readiness changed between the
+        plan's look and the request): wait for it again, within the same time limit."""
+        back = {RequestKind.TAKEOFF: (PlanStep.TAKING_OFF, PlanStep.TAKEOFF_READY),
+                RequestKind.ENGAGE: (PlanStep.FOLLOWING, PlanStep.ENGAGE_READY)}.get(kind)
+        if back is not None and self.step_name is back[0]:
+            self.step_name = back[1]
+            self._t_step = self._t_wait
+
+    def _wait_ready(self, t: float, what: str, checks: Readiness) -> str | None:
+        """None while waiting; "" when ready; the reasons when the wait is over."""
+        why = refusal(what, checks)
+        if why is None:
+            return ""
+        if t - self._t_step > self.flight.ready_wait_s:
+            return f"{why} (waited {self.flight.ready_wait_s:g} s)"
+        return None
+
     def step(self, t: float, state: FlightState, n_failsafes: int, distance_m: float,
-             last_failsafe: str = "", disarmed: bool = False) -> Request | None:
+             last_failsafe: str = "", disarmed: bool = False, *, takeoff_ready: Readiness = (),
+             engage_ready: Readiness = ()) -> Request | None:
         """``disarmed``: the vehicle has disarmed since the plan armed it (DISARMED may last a
-        single loop before the state machine is READY again)."""
+        single loop before the state machine is READY again). ``takeoff_ready``/``engage_ready``:
+        the readiness now (readiness.takeoff_readiness / engage_readiness)."""
         if self._t0 is None:
             self._t0 = t
             self._t_step = t
@@ -93,20 +124,44 @@ class Plan:
             return None
         if s is PlanStep.ARMING:
             if state is FlightState.ARMED:
-                self._to(t, PlanStep.TAKING_OFF)
-                return Request(RequestKind.TAKEOFF, {"height_m": self.flight.takeoff_height_m}, source="plan")
-            if t - self._t_step > self.flight.arm_timeout_s + 5.0:
+                self._to(t, PlanStep.TAKEOFF_READY)
+                self._t_wait = t
+                s = PlanStep.TAKEOFF_READY
+            elif t - self._t_step > self.flight.arm_timeout_s + 5.0:
                 self.finish(ExitReason.ARM_FAILED, "vehicle did not arm")
                 self._to(t, PlanStep.DONE)
+                return None
+            else:
+                return None
+        if s is PlanStep.TAKEOFF_READY:
+            why = self._wait_ready(t, "take-off", takeoff_ready)
+            if why == "":
+                self._to(t, PlanStep.TAKING_OFF)
+                return Request(RequestKind.TAKEOFF, {"height_m": self.flight.takeoff_height_m}, source="plan")
+            if why:
+                self.finish(ExitReason.NOT_READY, why)
+                self._to(t, PlanStep.DONE)
+                return Request(RequestKind.DISARM, source="plan")
             return None
         if s is PlanStep.TAKING_OFF:
             if state is FlightState.HOVER:
                 self._to(t, PlanStep.SETTLING)
             return None
         if s is PlanStep.SETTLING:
-            if t - self._t_step >= self.flight.settle_s:
+            if t - self._t_step < self.flight.settle_s:
+                return None
+            self._to(t, PlanStep.ENGAGE_READY)
+            self._t_wait = t
+            s = PlanStep.ENGAGE_READY
+        if s is PlanStep.ENGAGE_READY:
+            why = self._wait_ready(t, "engage", engage_ready)
+            if why == "":
                 self._to(t, PlanStep.FOLLOWING)
                 return Request(RequestKind.ENGAGE, source="plan")
+            if why:
+                self.finish(ExitReason.NOT_READY, why)
+                self._to(t, PlanStep.LANDING)
+                return Request(RequestKind.LAND, source="plan")
             return None
         if s is PlanStep.FOLLOWING:
             # the follow time counts from when the state machine reports FOLLOWING, not from the

@@ -9,8 +9,14 @@ import numpy as np
 
 from groundstation.core.frames import quat_to_rot, tilt_of
 from groundstation.core.types import AttitudeCommand, BatterySample, FlightMode
-from groundstation.flight.fsm import FlightState
+from groundstation.flight.fsm import COMMANDING, FlightState
 from groundstation.flight.preflight import PreflightReport
+from groundstation.flight.readiness import (
+    Readiness,
+    engage_readiness,
+    estimate_validity,
+    takeoff_readiness,
+)
 from groundstation.flight.records import LogHealth
 from groundstation.flight.types import CommandMode, FailsafeEvent, Observations
 from groundstation.flight.validation import region_for
@@ -18,6 +24,10 @@ from groundstation.ports import LinkHealth, TerrainFacet, TruthSample, VideoHeal
 
 if TYPE_CHECKING:
     from groundstation.flight.loop import FlightApp
+
+
+COMMAND_SHOWN_S = 0.5
+"""a command older than this is not shown as the one in force"""
 
 
 @dataclass(frozen=True, eq=False)
@@ -35,6 +45,10 @@ class EstimateView:
     clearance_margin_m: float
     """d − d_min"""
     valid: bool
+    """may be shown as a number: the estimator's flag, airborne, a usable flow and a fresh attitude
+    (readiness.estimate_validity); when False every value here is to be shown as absent"""
+    invalid_reason: str = ""
+    """why not valid, in words ("on the ground", "no usable flow for 2.10 s", ...)"""
 
 
 @dataclass(frozen=True, eq=False)
@@ -83,6 +97,10 @@ class AppSnapshot:
     observations: Observations
     flight_log: LogHealth | None = None
     """the recorder's health (None: no flight log)"""
+    engage_ready: Readiness = ()
+    """every check of an engage request now (readiness.engage_readiness, without override)"""
+    takeoff_ready: Readiness = ()
+    """every check of a take-off request now (readiness.takeoff_readiness)"""
 
 
 def build_snapshot(app: FlightApp, t: float, obs: Observations, mode: CommandMode,
@@ -97,23 +115,30 @@ def build_snapshot(app: FlightApp, t: float, obs: Observations, mode: CommandMod
     cmd = cur.command
     region = region_for(app.cfg.control, app.cfg.window)
     est = cur.estimate
+    state = app.fsm.state
     view = None
     if est is not None:
+        valid, why = estimate_validity(state, obs, app.cfg)
         view = EstimateView(
             d_m=float(est.d_m), d_dot_mps=float(est.d_dot_mps), w_x=float(est.w_t[0]),
             w_z=float(est.w_t[2]), slope_deg=float(np.degrees(est.slope_rad)),
             slope_sigma_deg=float(np.degrees(np.sqrt(max(float(est.slope_cov[0][0]), 0.0)))),
             normal_ned=np.asarray(est.normal_ned), lyapunov=obs.lyapunov,
-            clearance_margin_m=float(est.d_m - app.cfg.failsafe.d_min_m), valid=bool(est.valid))
+            clearance_margin_m=float(est.d_m - app.cfg.failsafe.d_min_m), valid=valid,
+            invalid_reason="" if valid else why)
+    # the command only while one is streamed: not the last one sent, long after
+    commanding = (state in COMMANDING and mode is not CommandMode.NONE and cmd is not None
+                  and t - cmd.t_s <= COMMAND_SHOWN_S)
+    shown = cmd if commanding else None
     fl = None if cur.flow is None else cur.flow.measurement
     trs = app.fsm.transitions
     return AppSnapshot(
-        t_s=t, state=app.fsm.state, state_reason=trs[-1].reason if trs else "",
+        t_s=t, state=state, state_reason=trs[-1].reason if trs else "",
         command_mode=mode, vehicle_mode=None if st is None else st.mode,
         armed=bool(st is not None and st.armed), link=link, video=video,
         video_latency_s=p.vision.latency_s, video_latency_confidence=p.vision.latency_confidence,
-        estimate=view, command=cmd, thrust_n=None if cmd is None else cmd.thrust_n,
-        tilt_deg=None if cmd is None else float(np.degrees(tilt_of(quat_to_rot(cmd.q_ned_frd)))),
+        estimate=view, command=shown, thrust_n=None if shown is None else shown.thrust_n,
+        tilt_deg=None if shown is None else float(np.degrees(tilt_of(quat_to_rot(shown.q_ned_frd)))),
         failsafes=tuple(sup.failsafes[-20:]), prearm_reasons=tuple(sup.prearm_reasons),
         statustexts=tuple(s.text for s in app.statustexts[-10:]), preflight=app.preflight,
         kp=sp.kp, kd=sp.kd, omega_star=sp.omega_star, v_star_mps=sp.v_star_mps,
@@ -125,4 +150,6 @@ def build_snapshot(app: FlightApp, t: float, obs: Observations, mode: CommandMod
         flow_uv0=None if fl is None else fl.uv0_px, flow_uv1=None if fl is None else fl.uv1_px,
         flow_inliers=None if fl is None else fl.inlier_px, frames_processed=app.stats.frames_processed,
         truth=truth, terrain=app.truth.terrain() if app.truth is not None else (), observations=obs,
-        flight_log=app.flight_log.health() if app.flight_log is not None else None)
+        flight_log=app.flight_log.health() if app.flight_log is not None else None,
+        engage_ready=engage_readiness(state, obs, sup.setpoints, app.cfg),
+        takeoff_ready=takeoff_readiness(state, obs, app.cfg))

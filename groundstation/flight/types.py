@@ -59,6 +59,11 @@ class Observations:
     """distance flown since engaging"""
     contact: ContactVerdict | None = None
     """the ground-contact detector's verdict this iteration (None: not run)"""
+    flow_valid_for_s: float = 0.0
+    """how long the usable flow has been continuous (no gap over failsafe.video_stale_s); 0 when
+    there is no usable flow now (readiness.update_flow_streak)"""
+    estimate_valid: bool = False
+    """the estimator's own validity flag of the estimate (clearance_m is its d either way)"""
 
 
 @dataclass(frozen=True)
@@ -88,5 +93,7 @@ class ExitReason(enum.Enum):
     PREFLIGHT_FAILED = "preflight_failed"
     ARM_FAILED = "arm_failed"
     TIMEOUT = "timeout"
+    NOT_READY = "not_ready"
+    """the plan gave up waiting for take-off or engage readiness (the reasons in its detail)"""
     INTERRUPTED = "interrupted"
     ERROR = "error"

@@ -159,10 +159,13 @@ def test_link_loss_is_a_failsafe():
 
 
 def test_gains_outside_region_are_refused_and_nothing_engages():
-    cfg, rep, run, sim = _fly("flat", ["control.kd=0.001", "control.kp=2.8"], duration_s=40.0)
+    # the plan waits for the engage readiness (flight.ready_wait_s), then lands with the reason
+    cfg, rep, run, sim = _fly("flat", ["control.kd=0.001", "control.kp=2.8", "flight.ready_wait_s=2"],
+                              duration_s=40.0)
     close_run(run, sim)
     assert rep["following_s"] == 0.0
-    assert rep["exit_reason"] == ExitReason.ERROR.value and "(23)" in rep["plan_detail"]
+    assert rep["exit_reason"] == ExitReason.NOT_READY.value, rep["plan_detail"]
+    assert "engage refused: gains: " in rep["plan_detail"] and "(23)" in rep["plan_detail"]
     assert rep["collided"] is False
 
 

@@ -56,6 +56,8 @@ def obs(veh, t, **kw):
         clearance_m=1.0,
         lyapunov=0.0,
         preflight_ok=True,
+        flow_valid_for_s=5.0,
+        estimate_valid=True,
     )
     base.update(kw)
     return Observations(**base)

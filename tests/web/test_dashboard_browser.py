@@ -136,6 +136,23 @@ def test_page_connects_and_shows_the_flight(flight, dash, operator):
     screenshot(page, "connected")
 
 
+def test_engage_and_take_off_are_disabled_with_the_reason_before_readiness(flight, operator):
+    """Issue 14 §1: on the ground, before arming, the page refuses before the click: both buttons
+    are disabled, their hint and the readiness list beside them say why."""
+    page = operator
+    assert flight.app.snapshot().state is FlightState.READY
+    engage = page.get_by_role("button", name="Engage", exact=True)
+    takeoff = page.get_by_role("button", name="Take off", exact=True)
+    wait_for(lambda: engage.is_disabled() and takeoff.is_disabled(), 20, "Engage and Take off disabled")
+    head = page.locator("[data-testid=ready-takeoff]")
+    wait_for(lambda: head.count() and head.inner_text() == "take off: not ready", 20, "the readiness list")
+    checks = page.locator("[data-testid=ready-takeoff-checks]").inner_text()
+    assert "READY (arm first)" in checks and "does not report armed" in checks
+    assert page.locator("[data-testid=ready-engage]").inner_text() == "engage: not ready"
+    assert "take off first" in page.locator("[data-testid=ready-engage]").locator("xpath=..").inner_text()
+    screenshot(page, "engage_disabled_before_readiness")
+
+
 def test_tab_without_token_cannot_arm(flight, watcher):
     wait_for(lambda: "WATCH ONLY" in access_text(watcher), 20, "watch-only access line")
     click(watcher.get_by_role("button", name="Arm", exact=True))

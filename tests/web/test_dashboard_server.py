@@ -21,6 +21,7 @@ from websockets.asyncio.client import connect
 from websockets.exceptions import InvalidStatus
 
 from groundstation.config.web import WebConfig
+from groundstation.flight.readiness import ON_GROUND
 from tests.web.headless import wait_for
 from web import Dashboard, camera, panels, start_dashboard
 from web.access import TOKEN_ENV
@@ -80,6 +81,10 @@ def test_panels_render_a_live_snapshot(flight):
         assert key in est, key
     assert "region (23)" in panels.gains_html(s)
     assert panels.preflight_html(s).count("PASS") >= 3
+    if s.state in ON_GROUND:  # the estimator's d on the ground is not a clearance (issue 14 §2)
+        assert not s.estimate.valid and s.estimate.invalid_reason == "on the ground"
+        assert panels.ABSENT in est and s.thrust_n is None and s.tilt_deg is None
+        assert s.engage_ready and any(not c.ok for c in s.engage_ready)
 
 
 def test_camera_overlay_draws_the_flow(flight):
@@ -105,8 +110,10 @@ def test_plot_history_keeps_the_window(flight):
     s = wait_for(lambda: flight.app.snapshot(), 30, "a snapshot")
     assert hist.add(s) and not hist.add(s)  # one row per snapshot time
     assert hist.window(40.0)[0, D_STAR] == pytest.approx(s.d_star_m)
-    if s.estimate is not None:
+    if s.estimate is not None and s.estimate.valid:
         assert hist.window(40.0)[0, D] == pytest.approx(s.estimate.d_m)
+    else:  # not valid (on the ground): a gap in the plot, not a number
+        assert np.isnan(hist.window(40.0)[0, D])
     last = s
     while hist.n < 16 or hist._n < 24:  # wrap the ring
         s = wait_for(lambda prev=last: (x := flight.app.snapshot()) is not prev and x, 10, "a new snapshot")

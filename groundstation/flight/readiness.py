@@ -1,0 +1,192 @@
+"""Readiness of take-off and engage, like QGroundControl's pre-arm blocking (issue 14 §1 and §2).
+
+One pure function per operator request that moves the vehicle: :func:`engage_readiness` and
+:func:`takeoff_readiness` list every check, passed or not, with its reason in words. The supervisor
+refuses a request while a check fails (:mod:`groundstation.flight.operator`), the scripted plan waits
+for them (:mod:`groundstation.flight.plan`), the dashboard shows them live and disables its buttons
+with the reason, the terminal prints them. :func:`estimate_validity` says whether the estimate may
+be shown as a number at all.
+
+Pure: everything comes in as arguments (the observations of one loop iteration); no clock reads.
+"""
+
+from __future__ import annotations
+
+import enum
+from dataclasses import dataclass
+
+from groundstation.config import Config
+from groundstation.flight.fsm import FlightState
+from groundstation.flight.records import Setpoints
+from groundstation.flight.types import Observations
+from groundstation.flight.validation import check_gains
+
+#: the states in which the vehicle sits on the ground (an estimate there is not a clearance)
+ON_GROUND = frozenset({FlightState.DISCONNECTED, FlightState.CONNECTED, FlightState.READY,
+                       FlightState.ARMED, FlightState.DISARMED})
+
+
+class CheckName(enum.Enum):
+    STATE = "state"
+    GAINS = "gains"
+    """kD/kP inside region (23) (the expert override may pass it)"""
+    FLOW = "flow"
+    ESTIMATE = "estimate"
+    CLEARANCE = "clearance"
+    LINK = "link"
+    TELEMETRY = "telemetry"
+    VIDEO = "video"
+    ARMED = "armed"
+    PREFLIGHT = "pre-flight"
+    HEIGHT = "height"
+
+
+@dataclass(frozen=True, slots=True)
+class Check:
+    name: CheckName
+    ok: bool
+    reason: str
+    """what was found, in words (why it fails, or the value that passes)"""
+    overridable: bool = False
+    """a failure the request's expert override accepts (region (23) only)"""
+
+    def text(self) -> str:
+        return f"{self.name.value}: {self.reason}"
+
+
+Readiness = tuple[Check, ...]
+
+
+def blocking(checks: Readiness, override: bool = False) -> Readiness:
+    """The checks that refuse the request (``override``: the overridable ones do not)."""
+    return tuple(c for c in checks if not c.ok and not (override and c.overridable))
+
+
+def refusal(what: str, checks: Readiness, override: bool = False) -> str | None:
+    """``"engage refused: flow: ...; clearance: ..."``, or None when nothing blocks."""
+    bad = blocking(checks, override)
+    if not bad:
+        return None
+    return f"{what} refused: " + "; ".join(c.text() for c in bad)
+
+
+def update_flow_streak(since_s: float | None, t_recv_s: float, usable: bool, last_usable_s: float,
+                       stale_s: float) -> float | None:
+    """When the current run of usable flow started (None: no usable flow now), after one frame
+    received at ``t_recv_s``. ``last_usable_s``: the previous usable frame's arrival. The run is
+    broken when the usable flow is older than ``stale_s`` (``failsafe.video_stale_s``), the same
+    age at which the flow failsafe acts; an unusable frame alone does not break it."""
+    if not usable:
+        return since_s if since_s is not None and t_recv_s - last_usable_s <= stale_s else None
+    if since_s is None or t_recv_s - last_usable_s > stale_s:
+        return t_recv_s
+    return since_s
+
+
+def flow_valid_for_s(since_s: float | None, t_s: float, valid_flow_age_s: float, stale_s: float) -> float:
+    """How long the usable flow has been continuous at ``t_s`` (0 when it is not usable now)."""
+    if since_s is None or valid_flow_age_s > stale_s:
+        return 0.0
+    return max(t_s - since_s, 0.0)
+
+
+def estimate_validity(state: FlightState, obs: Observations, cfg: Config) -> tuple[bool, str]:
+    """May the estimate be shown as a number? (valid, why not). Not on the ground, not without a
+    usable flow or a fresh attitude, not when the estimator itself says it is not valid."""
+    fs = cfg.failsafe
+    if state in ON_GROUND or (obs.status is not None and not obs.status.armed):
+        return False, "on the ground"
+    if obs.telemetry_age_s > fs.telemetry_stale_s:
+        return False, _none_for("attitude", obs.telemetry_age_s)
+    if obs.valid_flow_age_s > fs.video_stale_s:
+        return False, _none_for("usable flow", obs.valid_flow_age_s)
+    if not obs.estimate_valid:
+        return False, "estimator not valid"
+    return True, "valid"
+
+
+def engage_readiness(state: FlightState, obs: Observations, sp: Setpoints, cfg: Config,
+                     override: bool = False) -> Readiness:
+    """Every check of an engage request: hovering, gains inside region (23), the flow usable for
+    ``flight.engage_flow_valid_s``, a valid estimate, the clearance above ``failsafe.d_min_m``,
+    heartbeat, telemetry and video fresh."""
+    fs = cfg.failsafe
+    need = cfg.flight.engage_flow_valid_s
+    checks = [_state(state, FlightState.HOVER,
+                     "already following" if state is FlightState.FOLLOWING else "take off first")]
+    ranges = check_gains(sp.kp, sp.kd, cfg.control, cfg.window, override=True)
+    region = check_gains(sp.kp, sp.kd, cfg.control, cfg.window, override=override)
+    if ranges:
+        checks.append(Check(CheckName.GAINS, False, ranges))
+    elif region:
+        checks.append(Check(CheckName.GAINS, False, region, overridable=True))
+    else:
+        checks.append(Check(CheckName.GAINS, True, f"kD/kP = {sp.kd / sp.kp:.3g}"
+                            + (" (override)" if override else "")))
+    if obs.valid_flow_age_s > fs.video_stale_s:
+        checks.append(Check(CheckName.FLOW, False, _none_for("usable flow", obs.valid_flow_age_s)))
+    elif obs.flow_valid_for_s < need:
+        checks.append(Check(CheckName.FLOW, False,
+                            f"usable for {obs.flow_valid_for_s:.2f} s of the {need:g} s needed"))
+    else:
+        checks.append(Check(CheckName.FLOW, True, f"usable for {obs.flow_valid_for_s:.1f} s"))
+    checks.append(Check(CheckName.ESTIMATE, obs.estimate_valid,
+                        "valid" if obs.estimate_valid else "the estimator has no valid estimate"))
+    d = obs.clearance_m
+    if not obs.estimate_valid or d is None:
+        checks.append(Check(CheckName.CLEARANCE, False, "unknown (no valid estimate)"))
+    elif d <= fs.d_min_m:
+        checks.append(Check(CheckName.CLEARANCE, False, f"{d:.2f} m, not above d_min {fs.d_min_m:g} m"))
+    else:
+        checks.append(Check(CheckName.CLEARANCE, True, f"{d:.2f} m > d_min {fs.d_min_m:g} m"))
+    checks += [_link(obs, cfg), _telemetry(obs, cfg)]
+    ok = obs.frame_age_s <= fs.video_stale_s
+    checks.append(Check(CheckName.VIDEO, ok, _ago("last frame", obs.frame_age_s)
+                        + ("" if ok else f" (limit {fs.video_stale_s:g} s)")))
+    return tuple(checks)
+
+
+def takeoff_readiness(state: FlightState, obs: Observations, cfg: Config) -> Readiness:
+    """Every check of a take-off request: armed (state and vehicle), heartbeat and telemetry fresh,
+    pre-flight checks passing, a height above the start to climb to."""
+    armed = obs.status is not None and obs.status.armed
+    return (
+        _state(state, FlightState.ARMED, "arm first"),
+        Check(CheckName.ARMED, armed, "the vehicle reports armed" if armed
+              else "the vehicle does not report armed"),
+        _link(obs, cfg),
+        _telemetry(obs, cfg),
+        Check(CheckName.PREFLIGHT, obs.preflight_ok,
+              "pass" if obs.preflight_ok else "pre-flight checks do not pass"),
+        Check(CheckName.HEIGHT, obs.height_m is not None,
+              f"{obs.height_m:+.2f} m above the start" if obs.height_m is not None
+              else "no height above the start (no position or velocity)"),
+    )
+
+
+def _state(state: FlightState, want: FlightState, hint: str) -> Check:
+    if state is want:
+        return Check(CheckName.STATE, True, state.value)
+    return Check(CheckName.STATE, False, f"{state.value} ({hint})")
+
+
+def _link(obs: Observations, cfg: Config) -> Check:
+    lim = cfg.failsafe.link_lost_s
+    ok = obs.status is not None and obs.heartbeat_age_s <= lim
+    return Check(CheckName.LINK, ok, _ago("heartbeat", obs.heartbeat_age_s)
+                 + ("" if ok else f" (limit {lim:g} s)"))
+
+
+def _telemetry(obs: Observations, cfg: Config) -> Check:
+    lim = cfg.failsafe.telemetry_stale_s
+    ok = obs.telemetry_age_s <= lim
+    return Check(CheckName.TELEMETRY, ok, _ago("attitude", obs.telemetry_age_s)
+                 + ("" if ok else f" (limit {lim:g} s)"))
+
+
+def _none_for(what: str, age_s: float) -> str:
+    return f"no {what} yet" if age_s > 1e6 else f"no {what} for {age_s:.2f} s"
+
+
+def _ago(what: str, age_s: float) -> str:
+    return f"no {what} yet" if age_s > 1e6 else f"{what} {age_s:.2f} s ago"
