@@ -13,9 +13,11 @@ Pure: everything comes in as arguments (the observations of one loop iteration);
 from __future__ import annotations
 
 import enum
+import functools
 from dataclasses import dataclass
 
 from groundstation.config import Config
+from groundstation.config.sections import ControlConfig, WindowConfig
 from groundstation.flight.fsm import FlightState
 from groundstation.flight.records import Setpoints
 from groundstation.flight.types import Observations
@@ -114,15 +116,7 @@ def engage_readiness(state: FlightState, obs: Observations, sp: Setpoints, cfg: 
     need = cfg.flight.engage_flow_valid_s
     checks = [_state(state, FlightState.HOVER,
                      "already following" if state is FlightState.FOLLOWING else "take off first")]
-    ranges = check_gains(sp.kp, sp.kd, cfg.control, cfg.window, override=True)
-    region = check_gains(sp.kp, sp.kd, cfg.control, cfg.window, override=override)
-    if ranges:
-        checks.append(Check(CheckName.GAINS, False, ranges))
-    elif region:
-        checks.append(Check(CheckName.GAINS, False, region, overridable=True))
-    else:
-        checks.append(Check(CheckName.GAINS, True, f"kD/kP = {sp.kd / sp.kp:.3g}"
-                            + (" (override)" if override else "")))
+    checks.append(_gains(sp.kp, sp.kd, cfg.control, cfg.window, override))
     if obs.valid_flow_age_s > fs.video_stale_s:
         checks.append(Check(CheckName.FLOW, False, _none_for("usable flow", obs.valid_flow_age_s)))
     elif obs.flow_valid_for_s < need:
@@ -162,6 +156,19 @@ def takeoff_readiness(state: FlightState, obs: Observations, cfg: Config) -> Rea
               f"{obs.height_m:+.2f} m above the start" if obs.height_m is not None
               else "no height above the start (no position or velocity)"),
     )
+
+
+@functools.lru_cache(maxsize=32)
+def _gains(kp: float, kd: float, control: ControlConfig, window: WindowConfig, override: bool) -> Check:
+    """Region (23) for the gains in use (cached: the snapshot asks every loop iteration and the
+    gains rarely change)."""
+    ranges = check_gains(kp, kd, control, window, override=True)
+    if ranges:
+        return Check(CheckName.GAINS, False, ranges)
+    region = check_gains(kp, kd, control, window, override=override)
+    if region:
+        return Check(CheckName.GAINS, False, region, overridable=True)
+    return Check(CheckName.GAINS, True, f"kD/kP = {kd / kp:.3g}" + (" (override)" if override else ""))
 
 
 def _state(state: FlightState, want: FlightState, hint: str) -> Check:

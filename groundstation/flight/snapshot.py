@@ -2,11 +2,13 @@
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
 import numpy as np
 
+from groundstation.config import Config
 from groundstation.core.frames import quat_to_rot, tilt_of
 from groundstation.core.types import AttitudeCommand, BatterySample, FlightMode
 from groundstation.flight.fsm import COMMANDING, FlightState
@@ -17,7 +19,7 @@ from groundstation.flight.readiness import (
     estimate_validity,
     takeoff_readiness,
 )
-from groundstation.flight.records import LogHealth
+from groundstation.flight.records import LogHealth, Setpoints
 from groundstation.flight.types import CommandMode, FailsafeEvent, Observations
 from groundstation.flight.validation import region_for
 from groundstation.ports import LinkHealth, TerrainFacet, TruthSample, VideoHealth
@@ -97,10 +99,24 @@ class AppSnapshot:
     observations: Observations
     flight_log: LogHealth | None = None
     """the recorder's health (None: no flight log)"""
-    engage_ready: Readiness = ()
-    """every check of an engage request now (readiness.engage_readiness, without override)"""
-    takeoff_ready: Readiness = ()
-    """every check of a take-off request now (readiness.takeoff_readiness)"""
+    cfg: Config | None = None
+    """the configuration the readiness is checked against (None: no readiness, every check absent)"""
+
+    @functools.cached_property
+    def engage_ready(self) -> Readiness:
+        """Every check of an engage request now (readiness.engage_readiness, without override);
+        computed when first read (the loop builds a snapshot every iteration, few are read)."""
+        if self.cfg is None:
+            return ()
+        sp = Setpoints(self.kp, self.kd, self.omega_star, self.v_star_mps)
+        return engage_readiness(self.state, self.observations, sp, self.cfg)
+
+    @functools.cached_property
+    def takeoff_ready(self) -> Readiness:
+        """Every check of a take-off request now (readiness.takeoff_readiness)."""
+        if self.cfg is None:
+            return ()
+        return takeoff_readiness(self.state, self.observations, self.cfg)
 
 
 def build_snapshot(app: FlightApp, t: float, obs: Observations, mode: CommandMode,
@@ -150,6 +166,4 @@ def build_snapshot(app: FlightApp, t: float, obs: Observations, mode: CommandMod
         flow_uv0=None if fl is None else fl.uv0_px, flow_uv1=None if fl is None else fl.uv1_px,
         flow_inliers=None if fl is None else fl.inlier_px, frames_processed=app.stats.frames_processed,
         truth=truth, terrain=app.truth.terrain() if app.truth is not None else (), observations=obs,
-        flight_log=app.flight_log.health() if app.flight_log is not None else None,
-        engage_ready=engage_readiness(state, obs, sup.setpoints, app.cfg),
-        takeoff_ready=takeoff_readiness(state, obs, app.cfg))
+        flight_log=app.flight_log.health() if app.flight_log is not None else None, cfg=app.cfg)

@@ -179,3 +179,28 @@ def test_kill_9_mid_flight_leaves_a_readable_log(tmp_path):
     # flushed at least once a second: the last record is less than ~1.5 s older than the kill
     # (records are stamped on the monotonic clock, the same for every process of the machine)
     assert 0.0 <= t_kill - recs[-1]["t"] < 1.5
+
+
+def test_terminal_ready_command_lists_every_check():
+    """`ready` in `groundstation fly`'s terminal: the checks the supervisor refuses with."""
+    from groundstation.cli.fly import _parse, readiness_text
+    from groundstation.config import load_config
+    from groundstation.core.types import FlightMode, VehicleStatus
+    from groundstation.flight.fsm import FlightState
+    from groundstation.flight.readiness import engage_readiness
+    from groundstation.flight.records import Setpoints
+    from groundstation.flight.types import Observations
+
+    assert _parse("ready") == "ready"
+    cfg = load_config()
+    c = cfg.control
+    obs = Observations(t_s=1.0, status=VehicleStatus(1.0, FlightMode.GUIDED, True, 0, 3),
+                       heartbeat_age_s=0.2, telemetry_age_s=0.05, frame_age_s=0.04, valid_flow_age_s=0.04,
+                       height_m=1.0, clearance_m=1.0, lyapunov=0.0, preflight_ok=True,
+                       flow_valid_for_s=0.4, estimate_valid=True)
+    sp = Setpoints(c.kp, c.kd, c.omega_star, c.v_star_mps)
+    text = readiness_text("engage", engage_readiness(FlightState.HOVER, obs, sp, cfg))
+    lines = text.splitlines()
+    assert lines[0] == "engage: not ready" and len(lines) == 9
+    assert "  [NO] flow: usable for 0.40 s of the 1 s needed" in lines
+    assert sum(line.startswith("  [ok] ") for line in lines) == 7

@@ -14,7 +14,7 @@ from groundstation.config import load_config
 from groundstation.core.types import FlightMode, VehicleStatus
 from groundstation.flight.fsm import FlightState
 from groundstation.flight.preflight import PreflightReport
-from groundstation.flight.readiness import engage_readiness, estimate_validity, takeoff_readiness
+from groundstation.flight.readiness import estimate_validity
 from groundstation.flight.records import Setpoints
 from groundstation.flight.snapshot import AppSnapshot, EstimateView
 from groundstation.flight.types import CommandMode, Observations
@@ -38,7 +38,7 @@ def observe(t: float = 50.0, **kw) -> Observations:
 
 def snapshot(state: FlightState, obs: Observations, *, d_m: float = 1.02, sp: Setpoints = SP,
              thrust_n: float | None = None, tilt_deg: float | None = None) -> AppSnapshot:
-    """A snapshot as build_snapshot makes it: readiness and validity from the same functions."""
+    """A snapshot as build_snapshot makes it (its readiness is computed from ``obs`` and ``CFG``)."""
     valid, why = estimate_validity(state, obs, CFG)
     est = EstimateView(
         d_m=d_m, d_dot_mps=0.01, w_x=0.29, w_z=0.002, slope_deg=0.5, slope_sigma_deg=1.0,
@@ -56,7 +56,7 @@ def snapshot(state: FlightState, obs: Observations, *, d_m: float = 1.02, sp: Se
         region_lower=0.0, region_upper=1.0, region_ok=True, hover_throttle=0.39, attitude_q=None,
         position_ned=None, velocity_ned=None, battery=None, frame=None, flow_uv0=None, flow_uv1=None,
         flow_inliers=None, frames_processed=100, truth=None, terrain=(), observations=obs,
-        engage_ready=engage_readiness(state, obs, sp, CFG), takeoff_ready=takeoff_readiness(state, obs, CFG))
+        cfg=CFG)
 
 
 def test_no_snapshot_yet_both_disabled():
