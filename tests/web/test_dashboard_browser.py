@@ -19,6 +19,7 @@ import viser
 
 from groundstation.core.types import FlightMode
 from groundstation.flight.fsm import FlightState
+from groundstation.flight.readiness import refusal
 from tests.web.headless import PAGE_QUERY, Browser, chromium_missing, click, screenshot, wait_for
 from web import start_dashboard
 
@@ -211,6 +212,19 @@ def _d_plot_image(page) -> str:
     return canvas.evaluate("c => c.toDataURL()")
 
 
+def _wait_engage_ready(app, timeout_s: float) -> None:
+    """Until the snapshot's engage readiness passes; the failing checks in the error if not."""
+    t_end = time.monotonic() + timeout_s
+    why = "no snapshot"
+    while time.monotonic() < t_end:
+        s = app.snapshot()
+        why = refusal("engage", s.engage_ready) if s is not None else why
+        if why is None:
+            return
+        time.sleep(0.1)
+    raise AssertionError(f"engage not ready after {timeout_s:g} s: {why}")
+
+
 def test_arm_take_off_engage_and_abort(flight, operator):
     app, page = flight.app, operator
     # Arm: the confirmation modal, then the emulated vehicle reports armed
@@ -225,7 +239,9 @@ def test_arm_take_off_engage_and_abort(flight, operator):
     click(page.get_by_role("button", name="Take off", exact=True))
     wait_result(page, "takeoff", "accepted")
     wait_for(lambda: app.snapshot().state is FlightState.HOVER, 60, "HOVER after take-off")
-    # Engage terrain following
+    # Engage terrain following: the button is enabled once the engage readiness passes (the flow
+    # usable for 1 s, a valid estimate, ...; issue 14 §1)
+    _wait_engage_ready(app, 90.0)
     click(page.get_by_role("button", name="Engage", exact=True))
     wait_result(page, "engage", "accepted")
     assert any(tr.new is FlightState.FOLLOWING for tr in app.fsm.transitions)
