@@ -5,7 +5,7 @@ rows inside the window. A value that is not valid (an estimate on the ground, wi
 attitude) or not in force (no command streamed) is NaN, never a number: uplot leaves it out of its
 auto-range and draws nothing for it (viser hands it Float64Arrays, where there is no null: uplot
 then joins the two valid ends of a gap with a straight line once valid values resume in view;
-a series all NaN in the window is drawn empty).
+see :func:`plot_columns` for a series all NaN in the window).
 """
 
 from __future__ import annotations
@@ -137,5 +137,25 @@ class LivePlots:
             return
         x = np.ascontiguousarray(rows[:, T])
         for h, cols in zip(self.handles, self._cols, strict=True):
-            h.data = (x, *(np.ascontiguousarray(rows[:, c]) for c in cols))
+            h.data = (x, *plot_columns(rows, cols))
         self.updates += 1
+
+
+def plot_columns(rows: np.ndarray, cols: list[int]) -> list[np.ndarray]:
+    """The y columns of one plot. A column with no finite value in the window makes uplot's
+    auto-range NaN and blanks the whole plot (the set-point and the truth with it: measured in
+    chromium, viser 1.1.1): such a column gets one sample, a copy of another column's value at
+    the same time, which is drawn on top of that one (one sample draws no line)."""
+    out = [np.ascontiguousarray(rows[:, c]) for c in cols]
+    finite = [np.isfinite(y) for y in out]
+    for i, y in enumerate(out):
+        if finite[i].any():
+            continue
+        for j, other in enumerate(out):
+            if j != i and finite[j].any():
+                k = int(np.argmax(finite[j]))
+                y = y.copy()
+                y[k] = other[k]
+                out[i] = y
+                break
+    return out

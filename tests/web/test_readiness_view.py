@@ -20,7 +20,7 @@ from groundstation.flight.snapshot import AppSnapshot, EstimateView
 from groundstation.flight.types import CommandMode, Observations
 from groundstation.ports import LinkHealth, VideoHealth
 from web import panels
-from web.plots import D_STAR, THRUST, TILT, WX, WZ, D, History
+from web.plots import D_STAR, THRUST, TILT, WX, WZ, D, History, plot_columns
 from web.readiness import ENGAGE_HINT, TAKEOFF_HINT, controls_view, readiness_html
 
 CFG = load_config()
@@ -163,3 +163,18 @@ def test_plots_get_nan_for_invalid_estimates_and_absent_commands():
     assert all(math.isnan(rows[1, c]) for c in (D, WX, WZ, THRUST, TILT))  # a gap, not 160 m
     assert rows[1, D_STAR] == SP.d_star_m  # the set-point stays drawn
     assert not np.any(rows[:, D] > 100.0)
+
+
+def test_a_series_without_any_valid_value_does_not_blank_the_set_point():
+    """uplot's auto-range is NaN when one series is all NaN (the whole plot goes blank): such a
+    series gets one sample on top of another's, the rest stays NaN."""
+    rows = np.full((5, 9), np.nan)
+    rows[:, D_STAR] = 1.0
+    d, d_star = plot_columns(rows, [D, D_STAR])
+    assert np.isfinite(d).sum() == 1 and d[0] == d_star[0] == 1.0  # coincides with d*
+    assert np.all(d_star == 1.0)
+    rows[3, D] = 0.9  # one valid d: sent as it is
+    d, _ = plot_columns(rows, [D, D_STAR])
+    assert np.isfinite(d).sum() == 1 and d[3] == 0.9
+    alone = plot_columns(rows, [THRUST])[0]  # nothing to copy: absent, all NaN
+    assert np.all(np.isnan(alone))
