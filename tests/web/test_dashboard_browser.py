@@ -241,9 +241,16 @@ def test_arm_take_off_engage_and_abort(flight, operator):
     wait_for(lambda: app.snapshot().state is FlightState.HOVER, 60, "HOVER after take-off")
     # Engage terrain following: the button is enabled once the engage readiness passes (the flow
     # usable for 1 s, a valid estimate, ...; issue 14 §1)
-    _wait_engage_ready(app, 90.0)
-    click(page.get_by_role("button", name="Engage", exact=True))
-    wait_result(page, "engage", "accepted")
+    t_end = time.monotonic() + 120.0
+    while True:
+        _wait_engage_ready(app, 90.0)
+        click(page.get_by_role("button", name="Engage", exact=True))
+        txt = wait_result(page, "engage", timeout_s=60.0)
+        if "accepted" in txt:
+            break
+        # refused: the readiness changed between the page's look and the click (on two busy
+        # cores the flow can drop out, issue 14 §6); the reason is on the page, try again
+        assert "engage refused: " in txt and time.monotonic() < t_end, txt
     assert any(tr.new is FlightState.FOLLOWING for tr in app.fsm.transitions)
     state = page.locator("[data-testid=state]")
     if app.snapshot().state is FlightState.FOLLOWING:
