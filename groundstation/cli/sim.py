@@ -115,6 +115,8 @@ def summary_text(rep: dict) -> str:
         + (f" (true {f(rep.get('hover_throttle_true'))})" if rep.get("hover_throttle_true") else ""),
         f"  velocity source: {(rep.get('velocity_bias') or {}).get('status', '-')}",
     ]
+    if rep.get("plan_detail") and rep["exit_reason"] != ExitReason.COMPLETED.value:
+        lines.append(f"  plan: {rep['plan_detail']}")  # e.g. why take-off or engage was not ready
     fl = rep.get("flight_log")
     if fl and not fl["ok"]:
         lines.append(f"  FLIGHT LOG INCOMPLETE: {fl['write_errors']} write errors, {fl['records_dropped']} "

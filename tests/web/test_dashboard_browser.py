@@ -19,6 +19,7 @@ import viser
 
 from groundstation.core.types import FlightMode
 from groundstation.flight.fsm import FlightState
+from groundstation.flight.readiness import refusal
 from tests.web.headless import PAGE_QUERY, Browser, chromium_missing, click, screenshot, wait_for
 from web import start_dashboard
 
@@ -136,6 +137,23 @@ def test_page_connects_and_shows_the_flight(flight, dash, operator):
     screenshot(page, "connected")
 
 
+def test_engage_and_take_off_are_disabled_with_the_reason_before_readiness(flight, operator):
+    """Issue 14 §1: on the ground, before arming, the page refuses before the click: both buttons
+    are disabled, their hint and the readiness list beside them say why."""
+    page = operator
+    assert flight.app.snapshot().state is FlightState.READY
+    engage = page.get_by_role("button", name="Engage", exact=True)
+    takeoff = page.get_by_role("button", name="Take off", exact=True)
+    wait_for(lambda: engage.is_disabled() and takeoff.is_disabled(), 20, "Engage and Take off disabled")
+    head = page.locator("[data-testid=ready-takeoff]")
+    wait_for(lambda: head.count() and head.inner_text() == "take off: not ready", 20, "the readiness list")
+    checks = page.locator("[data-testid=ready-takeoff-checks]").inner_text()
+    assert "READY (arm first)" in checks and "does not report armed" in checks
+    assert page.locator("[data-testid=ready-engage]").inner_text() == "engage: not ready"
+    assert "take off first" in page.locator("[data-testid=ready-engage]").locator("xpath=..").inner_text()
+    screenshot(page, "engage_disabled_before_readiness")
+
+
 def test_tab_without_token_cannot_arm(flight, watcher):
     wait_for(lambda: "WATCH ONLY" in access_text(watcher), 20, "watch-only access line")
     click(watcher.get_by_role("button", name="Arm", exact=True))
@@ -194,6 +212,19 @@ def _d_plot_image(page) -> str:
     return canvas.evaluate("c => c.toDataURL()")
 
 
+def _wait_engage_ready(app, timeout_s: float) -> None:
+    """Until the snapshot's engage readiness passes; the failing checks in the error if not."""
+    t_end = time.monotonic() + timeout_s
+    why = "no snapshot"
+    while time.monotonic() < t_end:
+        s = app.snapshot()
+        why = refusal("engage", s.engage_ready) if s is not None else why
+        if why is None:
+            return
+        time.sleep(0.1)
+    raise AssertionError(f"engage not ready after {timeout_s:g} s: {why}")
+
+
 def test_arm_take_off_engage_and_abort(flight, operator):
     app, page = flight.app, operator
     # Arm: the confirmation modal, then the emulated vehicle reports armed
@@ -208,9 +239,18 @@ def test_arm_take_off_engage_and_abort(flight, operator):
     click(page.get_by_role("button", name="Take off", exact=True))
     wait_result(page, "takeoff", "accepted")
     wait_for(lambda: app.snapshot().state is FlightState.HOVER, 60, "HOVER after take-off")
-    # Engage terrain following
-    click(page.get_by_role("button", name="Engage", exact=True))
-    wait_result(page, "engage", "accepted")
+    # Engage terrain following: the button is enabled once the engage readiness passes (the flow
+    # usable for 1 s, a valid estimate, ...; issue 14 §1)
+    t_end = time.monotonic() + 120.0
+    while True:
+        _wait_engage_ready(app, 90.0)
+        click(page.get_by_role("button", name="Engage", exact=True))
+        txt = wait_result(page, "engage", timeout_s=60.0)
+        if "accepted" in txt:
+            break
+        # refused: the readiness changed between the page's look and the click (on two busy
+        # cores the flow can drop out, issue 14 §6); the reason is on the page, try again
+        assert "engage refused: " in txt and time.monotonic() < t_end, txt
     assert any(tr.new is FlightState.FOLLOWING for tr in app.fsm.transitions)
     state = page.locator("[data-testid=state]")
     if app.snapshot().state is FlightState.FOLLOWING:
