@@ -178,10 +178,17 @@ def _state(state: FlightState, want: FlightState, hint: str) -> Check:
 
 
 def _link(obs: Observations, cfg: Config) -> Check:
-    lim = cfg.failsafe.link_lost_s
-    ok = obs.status is not None and obs.heartbeat_age_s <= lim
-    return Check(CheckName.LINK, ok, _ago("heartbeat", obs.heartbeat_age_s)
-                 + ("" if ok else f" (limit {lim:g} s)"))
+    """The link is alive (a valid message within ``link_lost_s``) and the vehicle's mode is seen
+    (a HEARTBEAT within ``heartbeat_stale_s``: the pilot's switch must be visible to engage)."""
+    f = cfg.failsafe
+    alive = obs.message_age_s <= f.link_lost_s
+    mode_seen = obs.status is not None and obs.heartbeat_age_s <= f.heartbeat_stale_s
+    text = _ago("heartbeat", obs.heartbeat_age_s)
+    if not alive:
+        text = _ago("last message", obs.message_age_s) + f" (limit {f.link_lost_s:g} s)"
+    elif not mode_seen:
+        text += f" (limit {f.heartbeat_stale_s:g} s: the vehicle's mode is not seen)"
+    return Check(CheckName.LINK, alive and mode_seen, text)
 
 
 def _telemetry(obs: Observations, cfg: Config) -> Check:

@@ -36,6 +36,7 @@ def good(**kw) -> Observations:
     """Everything ready (hovering at 1 m, flow usable for 5 s); ``kw`` spoils one thing."""
     base = dict(
         t_s=100.0, status=VehicleStatus(100.0, FlightMode.GUIDED, True, 0, 3), heartbeat_age_s=0.3,
+        message_age_s=0.02,
         telemetry_age_s=0.05, frame_age_s=0.04, valid_flow_age_s=0.04, height_m=1.0,
         clearance_m=1.0, lyapunov=0.0, preflight_ok=True, flow_valid_for_s=5.0, estimate_valid=True)
     base.update(kw)
@@ -68,7 +69,8 @@ def test_all_pass_when_ready():
     (HOVER, good(estimate_valid=False), SP, CheckName.ESTIMATE, "no valid estimate"),
     (HOVER, good(clearance_m=0.25), SP, CheckName.CLEARANCE, "0.25 m, not above d_min 0.3 m"),
     (HOVER, good(clearance_m=None), SP, CheckName.CLEARANCE, "unknown"),
-    (HOVER, good(heartbeat_age_s=2.5), SP, CheckName.LINK, "heartbeat 2.50 s ago (limit 2 s)"),
+    (HOVER, good(message_age_s=2.5), SP, CheckName.LINK, "last message 2.50 s ago (limit 2 s)"),
+    (HOVER, good(heartbeat_age_s=3.5), SP, CheckName.LINK, "heartbeat 3.50 s ago (limit 3 s: "),
     (HOVER, good(telemetry_age_s=0.62), SP, CheckName.TELEMETRY, "attitude 0.62 s ago (limit 0.5 s)"),
     (HOVER, good(frame_age_s=0.45), SP, CheckName.VIDEO, "last frame 0.45 s ago (limit 0.3 s)"),
 ])
@@ -116,7 +118,8 @@ def test_only_the_region_check_is_overridable():
     (FlightState.READY, good(), CheckName.STATE, "READY (arm first)"),
     (ARMED, good(status=VehicleStatus(100.0, FlightMode.GUIDED, False, 0, 3)), CheckName.ARMED,
      "does not report armed"),
-    (ARMED, good(heartbeat_age_s=3.0), CheckName.LINK, "heartbeat 3.00 s ago"),
+    (ARMED, good(heartbeat_age_s=3.5), CheckName.LINK, "heartbeat 3.50 s ago"),
+    (ARMED, good(message_age_s=3.0), CheckName.LINK, "last message 3.00 s ago"),
     (ARMED, good(telemetry_age_s=1e18), CheckName.TELEMETRY, "no attitude yet"),
     (ARMED, good(preflight_ok=False), CheckName.PREFLIGHT, "pre-flight checks do not pass"),
     (ARMED, good(height_m=None), CheckName.HEIGHT, "no height above the start"),

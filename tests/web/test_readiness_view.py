@@ -30,7 +30,7 @@ SP = Setpoints(CFG.control.kp, CFG.control.kd, CFG.control.omega_star, CFG.contr
 def observe(t: float = 50.0, **kw) -> Observations:
     base = dict(
         t_s=t, status=VehicleStatus(t, FlightMode.GUIDED, True, 0, 3), heartbeat_age_s=0.3,
-        telemetry_age_s=0.05, frame_age_s=0.04, valid_flow_age_s=0.04, height_m=1.0,
+        message_age_s=0.02, telemetry_age_s=0.05, frame_age_s=0.04, valid_flow_age_s=0.04, height_m=1.0,
         clearance_m=1.02, lyapunov=0.01, preflight_ok=True, flow_valid_for_s=5.0, estimate_valid=True)
     base.update(kw)
     return Observations(**base)
