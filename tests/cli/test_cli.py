@@ -196,7 +196,8 @@ def test_terminal_ready_command_lists_every_check():
     c = cfg.control
     obs = Observations(t_s=1.0, status=VehicleStatus(1.0, FlightMode.GUIDED, True, 0, 3),
                        heartbeat_age_s=0.2, message_age_s=0.02, telemetry_age_s=0.05,
-                       frame_age_s=0.04, valid_flow_age_s=0.04, height_m=1.0, clearance_m=1.0, lyapunov=0.0, preflight_ok=True,
+                       frame_age_s=0.04, valid_flow_age_s=0.04, height_m=1.0, clearance_m=1.0,
+                       lyapunov=0.0, preflight_ok=True,
                        flow_valid_for_s=0.4, estimate_valid=True)
     sp = Setpoints(c.kp, c.kd, c.omega_star, c.v_star_mps)
     text = readiness_text("engage", engage_readiness(FlightState.HOVER, obs, sp, cfg))
