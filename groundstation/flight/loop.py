@@ -18,9 +18,7 @@ on the simulated clock and link commands run on a cooperative worker.
 
 from __future__ import annotations
 
-import functools
 import logging
-import queue
 import threading
 import time
 from collections import deque
@@ -31,7 +29,7 @@ from groundstation.core.contact import ContactVerdict
 from groundstation.core.estimator import TerrainEstimate
 from groundstation.core.types import AttitudeCommand, StatusText
 from groundstation.core.velocity_bias import integrity
-from groundstation.flight.clock import CooperativeClock
+from groundstation.flight.actions import ActionRunner
 from groundstation.flight.fsm import COMMANDING, Fsm
 from groundstation.flight.pipeline import Pipeline
 from groundstation.flight.preflight import (
@@ -48,11 +46,9 @@ from groundstation.flight.requests import Request, RequestKind, RequestResult
 from groundstation.flight.snapshot import AppSnapshot, build_snapshot
 from groundstation.flight.supervisor import Supervisor
 from groundstation.flight.timing import FrameLatency, LatencyLog, StageClock
-from groundstation.flight.types import Action, ActionKind, CommandMode, Observations
+from groundstation.flight.types import CommandMode, Observations
 from groundstation.ports import (
     Clock,
-    CommandRejected,
-    CommandResult,
     LinkError,
     LinkHealth,
     LinkSample,
@@ -121,8 +117,7 @@ class FlightApp:
         """when the current run of usable flow started (readiness.update_flow_streak)"""
         self._latencies = LatencyLog()
         self._lock = threading.RLock()
-        self._actions: queue.Queue[Action | None] = queue.Queue()
-        self._results: queue.Queue[tuple[Action, CommandResult]] = queue.Queue()
+        self._link_actions = ActionRunner(link, clock, lockstep=lockstep)
         self._stop = threading.Event()
         self._threads: list[threading.Thread] = []
         self._last_seq = -1
@@ -169,17 +164,17 @@ class FlightApp:
         """Real time: start the loop and the command worker."""
         if self.lockstep:
             raise RuntimeError("lockstep runs call tick() from the simulation loop")
-        for target, name in ((self._loop, "flight-loop"), (self._worker, "link-commands")):
-            th = threading.Thread(target=target, name=name, daemon=True)
-            th.start()
-            self._threads.append(th)
+        th = threading.Thread(target=self._loop, name="flight-loop", daemon=True)
+        th.start()
+        self._threads.append(th)
+        self._link_actions.start()
 
     def stop(self) -> None:
         self._stop.set()
-        self._actions.put(None)
         for th in self._threads:
             th.join(timeout=5.0)
         self._threads.clear()
+        self._link_actions.stop()
         for closer in (self.video.stop, self.link.close):
             try:
                 closer()
@@ -406,55 +401,16 @@ class FlightApp:
     # --- link actions -------------------------------------------------------------------------
 
     def _run_actions(self) -> None:
-        """Hand the supervisor's new link actions to the command worker (never run on the loop)."""
+        """Hand the supervisor's new link actions to the runner (never run on the loop)."""
         for action in self.supervisor.take_actions():
             if self.flight_log is not None:
                 self.flight_log.event("action", self.clock.now(), action=action.kind.value,
                                       mode=action.mode.value if action.mode else None,
                                       value=action.value, reason=action.reason)
-            if not self.lockstep:
-                self._actions.put(action)
-            elif isinstance(self.clock, CooperativeClock):  # runs between iterations, on sim time
-                self.clock.submit(functools.partial(self._run_and_report, action))
-            else:
-                self._run_and_report(action)
-
-    def _run_and_report(self, action: Action) -> None:
-        self._results.put((action, self._execute(action)))
-
-    def _worker(self) -> None:
-        while not self._stop.is_set():
-            action = self._actions.get()
-            if action is None:
-                return
-            self._run_and_report(action)
-
-    def _execute(self, a: Action) -> CommandResult:
-        cmds = self.link.commands
-        try:
-            if a.kind is ActionKind.SET_MODE and a.mode is not None:
-                return cmds.set_mode(a.mode)
-            if a.kind is ActionKind.ARM:
-                return cmds.arm()
-            if a.kind is ActionKind.DISARM:
-                return cmds.disarm(force=a.force)
-            if a.kind is ActionKind.TAKEOFF:
-                return cmds.takeoff(a.value)
-        except CommandRejected as exc:
-            return CommandResult(False, exc.result, exc.reasons or (str(exc),))
-        except LinkError as exc:
-            return CommandResult(False, None, (str(exc),))
-        except Exception as exc:  # a driver bug must not kill the worker
-            log.exception("link action %s failed", a.kind.value)
-            return CommandResult(False, None, (f"{type(exc).__name__}: {exc}",))
-        return CommandResult(False, None, ("unsupported action",))
+            self._link_actions.submit(action)
 
     def _drain_results(self, t: float) -> None:
-        while True:
-            try:
-                action, res = self._results.get_nowait()
-            except queue.Empty:
-                return
+        for action, res in self._link_actions.results():
             self.supervisor.on_result(t, action, res.accepted, res.reasons)
             self._run_actions()
             if self.flight_log is not None:
