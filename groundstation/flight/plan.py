@@ -50,6 +50,8 @@ class Plan:
     """when the state machine was first seen FOLLOWING in the follow step"""
     _t_wait: float = 0.0
     """when the current readiness wait began (a refused request goes back to it)"""
+    _waiting_for: str | None = None
+    """what the last readiness wait was refused for (None: ready)"""
 
     def _to(self, t: float, step: PlanStep) -> None:
         self.step_name = step
@@ -73,6 +75,7 @@ class Plan:
     def _wait_ready(self, t: float, what: str, checks: Readiness) -> str | None:
         """None while waiting; "" when ready; the reasons when the wait is over."""
         why = refusal(what, checks)
+        self._waiting_for = why
         if why is None:
             return ""
         if t - self._t_step > self.flight.ready_wait_s:
@@ -98,8 +101,12 @@ class Plan:
             self._failsafe_seen = n_failsafes
         if (state is FlightState.DISARMED or disarmed) and self.step_name not in (
                 PlanStep.WAIT_READY, PlanStep.ARMING):
-            self.finish(ExitReason.COMPLETED if self.step_name is PlanStep.LANDING else ExitReason.FAILSAFE,
-                        "disarmed")
+            why = self._waiting_for if self.step_name is PlanStep.TAKEOFF_READY else None
+            if why:  # it disarmed itself while the take-off waited: say what it waited for
+                self.finish(ExitReason.NOT_READY, f"{why}; the vehicle disarmed while waiting")
+            else:
+                self.finish(ExitReason.COMPLETED if self.step_name is PlanStep.LANDING
+                            else ExitReason.FAILSAFE, "disarmed")
             self._to(t, PlanStep.DONE)
             return None
         if state is FlightState.ABORTED:

@@ -39,7 +39,6 @@ class CheckName(enum.Enum):
     TELEMETRY = "telemetry"
     VIDEO = "video"
     ARMED = "armed"
-    PREFLIGHT = "pre-flight"
     HEIGHT = "height"
 
 
@@ -142,7 +141,10 @@ def engage_readiness(state: FlightState, obs: Observations, sp: Setpoints, cfg: 
 
 def takeoff_readiness(state: FlightState, obs: Observations, cfg: Config) -> Readiness:
     """Every check of a take-off request: armed (state and vehicle), heartbeat and telemetry fresh,
-    pre-flight checks passing, a height above the start to climb to."""
+    a height above the start to climb to. Not the pre-flight report again: it was required to arm
+    (the supervisor refuses ARM until it passes), and a live check that flips after arming (a
+    flight-log write error, which must never stop a flight; a message rate dipping on a busy
+    machine) held the vehicle armed on the ground until it disarmed itself."""
     armed = obs.status is not None and obs.status.armed
     return (
         _state(state, FlightState.ARMED, "arm first"),
@@ -150,8 +152,6 @@ def takeoff_readiness(state: FlightState, obs: Observations, cfg: Config) -> Rea
               else "the vehicle does not report armed"),
         _link(obs, cfg),
         _telemetry(obs, cfg),
-        Check(CheckName.PREFLIGHT, obs.preflight_ok,
-              "pass" if obs.preflight_ok else "pre-flight checks do not pass"),
         Check(CheckName.HEIGHT, obs.height_m is not None,
               f"{obs.height_m:+.2f} m above the start" if obs.height_m is not None
               else "no height above the start (no position or velocity)"),

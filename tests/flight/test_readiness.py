@@ -121,12 +121,17 @@ def test_only_the_region_check_is_overridable():
     (ARMED, good(heartbeat_age_s=3.5), CheckName.LINK, "heartbeat 3.50 s ago"),
     (ARMED, good(message_age_s=3.0), CheckName.LINK, "last message 3.00 s ago"),
     (ARMED, good(telemetry_age_s=1e18), CheckName.TELEMETRY, "no attitude yet"),
-    (ARMED, good(preflight_ok=False), CheckName.PREFLIGHT, "pre-flight checks do not pass"),
     (ARMED, good(height_m=None), CheckName.HEIGHT, "no height above the start"),
 ])
 def test_each_takeoff_check_refuses_with_its_reason(state, obs, name, words):
     bad = failing(takeoff_readiness(state, obs, CFG))
     assert list(bad) == [name] and words in bad[name], bad
+
+
+def test_a_pre_flight_check_failing_after_arming_does_not_hold_the_take_off():
+    """The flight log's write error (or a rate dip) after arming: the take-off goes on (the
+    lockstep disk-full flight sat armed until the vehicle disarmed itself)."""
+    assert failing(takeoff_readiness(ARMED, good(preflight_ok=False), CFG)) == {}
 
 
 def test_flow_run_starts_at_the_first_usable_frame_and_breaks_on_a_gap():
@@ -171,9 +176,9 @@ def test_supervisor_decision_refuses_with_the_readiness_reasons():
     assert not d.result.accepted and d.effect is None
     assert d.result.reason == "engage refused: flow: usable for 0.33 s of the 1 s needed"
     assert isinstance(decide(Request(RequestKind.ENGAGE), HOVER, good(), SP, CFG).effect, Engage)
-    d = decide(Request(RequestKind.TAKEOFF), ARMED, good(telemetry_age_s=0.9, preflight_ok=False), SP, CFG)
+    d = decide(Request(RequestKind.TAKEOFF), ARMED, good(telemetry_age_s=0.9, height_m=None), SP, CFG)
     assert not d.result.accepted
-    assert "telemetry: attitude 0.90 s ago" in d.result.reason and "pre-flight" in d.result.reason
+    assert "telemetry: attitude 0.90 s ago" in d.result.reason and "height" in d.result.reason
     assert isinstance(decide(Request(RequestKind.TAKEOFF), ARMED, good(), SP, CFG).effect, TakeOff)
 
 
@@ -222,3 +227,17 @@ def test_plan_gives_up_on_takeoff_and_disarms():
     req = plan.step(t + CFG.flight.ready_wait_s + 0.2, ARMED, 0, 0.0, takeoff_ready=bad)
     assert req is not None and req.kind is RequestKind.DISARM and plan.step_name is PlanStep.DONE
     assert plan.exit_reason is ExitReason.NOT_READY and "height: no height" in plan.detail
+
+
+def test_a_vehicle_that_disarms_itself_while_the_take_off_waits_is_not_ready_with_the_reason():
+    """ArduCopter disarms an armed vehicle left on the ground (DISARM_DELAY, 10 s): the plan says
+    what the take-off waited for, not a bare "disarmed" failsafe."""
+    plan = Plan(CFG.flight)
+    t = _plan_to(PlanStep.TAKEOFF_READY, plan)
+    bad = takeoff_readiness(ARMED, good(telemetry_age_s=0.9), CFG)
+    assert plan.step(t, ARMED, 0, 0.0, takeoff_ready=bad) is None
+    gone = takeoff_readiness(FlightState.DISARMED, good(), CFG)
+    assert plan.step(t + 10.0, FlightState.DISARMED, 0, 0.0, disarmed=True, takeoff_ready=gone) is None
+    assert plan.exit_reason is ExitReason.NOT_READY and plan.step_name is PlanStep.DONE
+    assert "take-off refused: telemetry: attitude 0.90 s ago" in plan.detail
+    assert plan.detail.endswith("the vehicle disarmed while waiting")
