@@ -1,6 +1,7 @@
 """10^5 mutated frames' lockstep twin (issue 12 §8; the real-time case is bench_faults.py,
 "100000 mutated frames"): a lockstep flight on the simulator with 1000 mutated frames per simulated
-second mixed into the vehicle's stream from arming on completes, with every frame processed and
+second mixed into the vehicle's stream from arming on completes, every frame processed (but one
+that waited for an attitude the flood took and was overtaken by a newer frame) and
 every attitude target within the output gate. Lockstep: what is tested is the data path (no
 absurd value, forged id or broken frame derails the flight), not the machine's speed."""
 
@@ -41,7 +42,9 @@ def test_a_lockstep_flight_through_a_flood_of_mutated_frames_completes():
         assert set(end.injected) == {"bitflip", "truncate", "badcrc", "wrong_ids", "absurd"}
         assert rep["exit_reason"] == "completed", (rep["exit_reason"], rep.get("failsafes"))
         assert rep["failsafes"] == []
-        assert app.stats.frames_skipped == 0 and app.stats.frames_processed > 100
+        # a frame is skipped only when it waited for its attitude (a mutated ATTITUDE dropped) and a
+        # newer one was ready first (flight/loop.py, the attitude wait)
+        assert app.stats.frames_skipped <= app.stats.frames_held and app.stats.frames_processed > 100
         assert end.targets > 20 and end.invalid_targets == [], end.invalid_targets[:5]
         c = app.link.health().counters
         assert c["bad_frames"] > 1000 and c["foreign_system"] + c["other_component"] > 500

@@ -94,4 +94,6 @@ def test_driven_into_the_ground_while_following_contact_detected_and_climbs_away
     assert t_hover - t_det == pytest.approx(cfg.failsafe.contact_climb_s, abs=0.1)
     climb = [x for x in ticks if t_det + 1.0 <= x[0] <= t_hover]
     assert climb and not any(x[6] for x in climb)
-    assert climb[-1][5] > GEAR_M + 1.0, climb[-1][5]  # 0.5 m/s for 3 s, minus the lift-off
+    # 0.5 m/s for 3 s, minus the lift-off: of the velocity flown, the de-biased one, whose
+    # vertical bias estimate (a few cm/s here) takes up to ~0.1 m of the 1.5 m
+    assert climb[-1][5] > GEAR_M + 0.9, climb[-1][5]
