@@ -37,8 +37,10 @@ from tests.faults.logfaults import kill9_campaign, run_disk_full  # noqa: E402
 def cases(mutations: int, flight_s: float) -> list[Case]:
     return [
         Case("none (reference)"),
+        # all of them within the flight: at the rate of a flight 30 % shorter than its estimate
+        # (at mutations / flight_s, 80-86 % were injected before a flight on a quiet machine ended)
         Case(f"{mutations} mutated frames", ProxySpec(mutations=mutations,
-                                                      mutation_rate_hz=mutations / flight_s),
+                                                      mutation_rate_hz=mutations / (0.7 * flight_s)),
              start="connected"),
         Case("loss 5 %", ProxySpec(loss=0.05)),
         Case("loss 20 %", ProxySpec(loss=0.20)),
