@@ -56,12 +56,18 @@ def find_board(grey: NDArray[np.uint8], board: BoardSpec) -> NDArray[np.float32]
     """(N, 2) sub-pixel inner corners, or None when the whole board is not found.
 
     The classic detector with ``cornerSubPix`` first (milliseconds); the sector-based detector
-    (``findChessboardCornersSB``, slower, more tolerant of blur and low contrast) when it fails."""
+    (``findChessboardCornersSB``, slower, more tolerant of blur and low contrast) when it fails.
+    The two are not equally accurate: on the rendered views of the tests, intrinsics from the
+    sector-based corners alone were up to 0.9 % off where the classic ones were within 0.2 %."""
     size = (board.cols, board.rows)
     if grey.ndim == 3:
         grey = np.asarray(cv2.cvtColor(grey, cv2.COLOR_BGR2GRAY), dtype=np.uint8)
-    flags = cv2.CALIB_CB_ADAPTIVE_THRESH | cv2.CALIB_CB_NORMALIZE_IMAGE | cv2.CALIB_CB_FAST_CHECK
-    ok, corners = cv2.findChessboardCorners(grey, size, flags=flags)
+    flags = cv2.CALIB_CB_ADAPTIVE_THRESH | cv2.CALIB_CB_NORMALIZE_IMAGE
+    # the fast check first (milliseconds on a frame without a board); it also turns away about a
+    # third of tilted boards, which the full classic search then finds
+    ok, corners = cv2.findChessboardCorners(grey, size, flags=flags | cv2.CALIB_CB_FAST_CHECK)
+    if not ok:
+        ok, corners = cv2.findChessboardCorners(grey, size, flags=flags)
     if ok and corners is not None:
         # refinement window: about a third of the smallest square spacing in the image
         c = corners.reshape(board.rows, board.cols, 2)

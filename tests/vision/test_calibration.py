@@ -78,7 +78,8 @@ def test_calibration_of_the_paper_camera_in_process():
     assert 12 <= len(kept) <= 16  # the repeated poses are not kept twice
     res = calibrate(kept, BOARD, *size)
     for name in ("fx", "fy", "cx", "cy"):
-        assert abs(getattr(res, name) - getattr(truth, name)) <= 0.01 * getattr(truth, name)
+        assert abs(getattr(res, name) - getattr(truth, name)) <= 0.01 * getattr(truth, name), (
+            name, res, len(kept))
     assert res.rms_px < 0.3
     assert abs(res.hfov_deg - 70.0) < 0.7
 
