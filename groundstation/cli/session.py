@@ -209,6 +209,8 @@ class FlightRun:
             "plan_detail": self.plan.detail if self.plan else "",
             "hover_throttle_final": app.pipeline.hover_throttle,
             "commands_sent": app.stats.commands_sent,
+            "speed_source": self.cfg.control.speed_source.value,
+            "flow_only_s": round(app.stats.flow_only_s, 3),  # followed on flow alone
             "frames_held": app.stats.frames_held,  # waited for the attitude at their capture time
             "velocity_bias": velocity_bias_summary(app.pipeline.vision.bias,
                                                    self.cfg.estimator.velocity_bias),

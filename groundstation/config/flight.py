@@ -96,6 +96,13 @@ class FailsafeConfig:
     heartbeat_stale_s: float = param(
         3.0, lo=0.5, hi=60.0, unit="s",
         doc="no HEARTBEAT this long while other messages arrive: an alarm (the mode is not seen)")
+    velocity_lost_s: float = param(
+        1.0, lo=0.1, hi=30.0, unit="s",
+        doc="no velocity sample this long while airborne: the velocity source is lost (following "
+            "goes on on flow alone for flow_only_s, then LAND; see the failsafe matrix)")
+    flow_only_s: float = param(
+        10.0, lo=0.0, hi=600.0, unit="s",
+        doc="after a velocity loss while following: follow on flow alone this long, then LAND")
     d_min_m: float = param(0.3, lo=0.05, hi=100.0, unit="m", doc="smallest allowed estimated clearance")
     clearance_action: ClearanceAction = param(ClearanceAction.CLIMB, choices=tuple(ClearanceAction))
     climb_rate_mps: float = param(0.5, lo=0.1, hi=5.0, unit="m/s")

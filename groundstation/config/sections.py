@@ -87,6 +87,17 @@ class SlopeMode(enum.Enum):
     """the true normal (simulation only: from the simulator's truth)"""
 
 
+class SpeedSource(enum.Enum):
+    """Where the travel axis gets its speed (issue 13 §5, the paper's Remark 4.2)."""
+
+    VELOCITY = "velocity"
+    """the vehicle's velocity (de-biased against its position): the travel and lateral loops
+    regulate it to |v*x| and 0"""
+    NONE = "none"
+    """no velocity: a constant forward tilt (drag settles the speed), the lateral drift held on the
+    lateral flow; law (11) still keeps d > 0 and d converges to an unknown constant"""
+
+
 @dataclass(frozen=True)
 class ControlConfig:
     """Law (11) gains, set-points and limits."""
@@ -110,6 +121,12 @@ class ControlConfig:
     slope_uncertainty_deg: float = param(14.0, lo=0.0, hi=60.0, unit="deg",
                                          doc="largest window tilt α̃ the gains must tolerate (eq. 23)")
     allow_outside_region: bool = param(False, doc="expert override: engage with kD/kP outside (23)")
+    speed_source: SpeedSource = param(SpeedSource.VELOCITY, choices=tuple(SpeedSource))
+    flow_only_tilt_deg: float = param(
+        0.5, lo=0.0, hi=15.0, unit="deg",
+        doc="forward tilt of the travel axis when following on flow alone (speed_source = none; "
+            "after a velocity loss the velocity loop's own integrator is kept instead): drag "
+            "settles the speed (0.5 deg: about 0.3 m/s for the simulator's vehicle)")
 
 
 @dataclass(frozen=True)

@@ -280,6 +280,9 @@ class LinkFaultKind(enum.StrEnum):
     HEARTBEAT = "heartbeat"
     """the HEARTBEAT stops, everything else flows (its scheduler stalled; the ground station's
     liveness counts every valid message, so this is no link loss)"""
+    POSITION = "position"
+    """the position and velocity stop (LOCAL_POSITION_NED, GLOBAL_POSITION_INT: a GPS loss),
+    attitude, IMU and everything else flow"""
 
 
 @dataclass(frozen=True)

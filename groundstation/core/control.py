@@ -211,6 +211,34 @@ class TerrainFollowingController:
         u_n = self.normal_thrust(inp, ref, w_xt, w_zt, z_t, dt)
         return u_f * fwd + u_l * lat + u_n * z_t
 
+    def flow_only_thrust_vector(self, inp: ControlInput, ref: Reference, a_fwd_mps2: float) -> Arr:
+        """Unlimited u without a velocity (the paper's Remark 4.2): law (11) along the normal, a
+        constant ``a_fwd_mps2`` along the travel axis (negative: thrust tilted forward; drag settles
+        the speed) and the lateral drift regulated on the lateral flow, scaled by d* (w_yt d* is
+        the lateral speed at the desired clearance). ``inp.v_ned`` is not read; the integrators
+        stay where they are."""
+        c = self.config
+        R_t = np.asarray(inp.R_ned_t, dtype=float)
+        x_t, z_t = R_t[:, 0], R_t[:, 2]
+        course = np.asarray(ref.course_ned, dtype=float)
+        fwd = course - (course @ z_t) * z_t
+        fwd = normalize(fwd) if np.linalg.norm(fwd) > 1e-6 else x_t
+        lat = np.cross(z_t, fwd)
+        w_ned = R_t @ np.asarray(inp.w_t, dtype=float)
+        w_xt, w_yt, w_zt = float(w_ned @ fwd), float(w_ned @ lat), float(w_ned @ z_t)
+        g_dir = inp.hover_thrust_n / c.mass_kg
+        u_f = c.mass_kg * (g_dir * float(E3 @ fwd) + a_fwd_mps2)
+        u_l = c.mass_kg * (g_dir * float(E3 @ lat) + c.k_vel_per_s * ref.d_star_m * w_yt)
+        u_n = self.normal_thrust(inp, ref, w_xt, w_zt, z_t, 0.0)
+        return u_f * fwd + u_l * lat + u_n * z_t
+
+    def step_flow_only(self, inp: ControlInput, ref: Reference, a_fwd_mps2: float) -> AttitudeCommand:
+        """:meth:`step` on flow alone (:meth:`flow_only_thrust_vector`), through the same limits."""
+        u, active = limit_thrust_vector(self.flow_only_thrust_vector(inp, ref, a_fwd_mps2),
+                                        self.config.limits)
+        q, T = attitude_from_thrust_vector(u, ref.yaw_rad)
+        return AttitudeCommand(t_s=inp.t_s, q_ned_frd=q, thrust_n=T, saturated=active)
+
     def normal_thrust(
         self, inp: ControlInput, ref: Reference, w_xt: float, w_zt: float, z_t: Arr, dt_s: float
     ) -> float:

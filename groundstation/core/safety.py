@@ -31,6 +31,9 @@ class FailsafeKind(enum.Enum):
     (the pilot's switch) and armed state are not seen; an alarm only"""
     VELOCITY_SOURCE = "velocity_source"
     """the velocity disagrees with the position's rate (core.velocity_bias): an alarm only"""
+    VELOCITY_LOST = "velocity_lost"
+    """no velocity sample for a while, attitude and IMU arriving (a GPS loss): following goes on
+    on flow alone (the paper's Remark 4.2) for a bounded time, elsewhere LAND"""
 
 
 @dataclass(frozen=True)
@@ -50,6 +53,8 @@ class SafetyInputs:
     """L − min L since engage, in units of kP |v*x| (None outside the grace period / not following)"""
     heartbeat_age_s: float = 0.0
     """since the last HEARTBEAT"""
+    velocity_age_s: float = 0.0
+    """since the last velocity sample (0: not checked, e.g. following without a velocity source)"""
 
 
 @dataclass(frozen=True)
@@ -60,6 +65,7 @@ class SafetyLimits:
     d_min_m: float
     lyapunov_rise_tol: float
     heartbeat_stale_s: float = math.inf
+    velocity_lost_s: float = math.inf
 
 
 def detect_failsafes(x: SafetyInputs, lim: SafetyLimits) -> list[tuple[FailsafeKind, str]]:
@@ -73,6 +79,8 @@ def detect_failsafes(x: SafetyInputs, lim: SafetyLimits) -> list[tuple[FailsafeK
                     f"vehicle's mode and armed state are not seen"))
     if x.telemetry_age_s > lim.telemetry_stale_s:
         out.append((FailsafeKind.TELEMETRY_STALE, f"no attitude/IMU for {x.telemetry_age_s:.2f} s"))
+    if x.velocity_age_s > lim.velocity_lost_s and x.telemetry_age_s <= lim.telemetry_stale_s:
+        out.append((FailsafeKind.VELOCITY_LOST, f"no velocity for {x.velocity_age_s:.1f} s"))
     if x.frame_age_s > lim.video_stale_s:
         out.append((FailsafeKind.VIDEO_STALE, f"no video frame for {x.frame_age_s:.2f} s"))
     elif x.valid_flow_age_s > lim.video_stale_s:

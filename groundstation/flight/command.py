@@ -85,6 +85,8 @@ class Commander:
         """(t, throttle) of the recent targets, for the hover-throttle estimate"""
         self.hold_hover_learning = False
         """set while ground contact is suspected: the ground, not the thrust, carries the weight"""
+        self.flow_fwd_accel_mps2 = 0.0
+        """the travel axis's constant acceleration command on flow alone (negative: forward)"""
 
     @property
     def hover_throttle(self) -> float:
@@ -94,8 +96,18 @@ class Commander:
         self.hover = HoverEstimate(float(h))
 
     def enter(self, mode: CommandMode) -> bool:
-        """Switch to ``mode``; True when law (11) starts afresh (its integrators reset)."""
-        fresh = mode is CommandMode.FOLLOW and self.active_mode is not CommandMode.FOLLOW
+        """Switch to ``mode``; True when law (11) starts afresh (its integrators reset).
+
+        On flow alone the travel axis keeps a constant acceleration: the velocity loop's integrator
+        (the drag and wind it compensated) when coming from law (11) on the velocity, else the
+        configured forward tilt."""
+        fresh = mode.following and not self.active_mode.following
+        if mode is CommandMode.FOLLOW_FLOW:
+            if self.active_mode is CommandMode.FOLLOW and self.controller.state.t_last_s is not None:
+                self.flow_fwd_accel_mps2 = float(self.controller.state.int_x)
+            elif fresh:
+                tilt = np.radians(self.cfg.control.flow_only_tilt_deg)
+                self.flow_fwd_accel_mps2 = -GRAVITY_MPS2 * float(np.tan(tilt))
         if fresh:
             self.controller.reset()
         self.active_mode = mode
@@ -124,6 +136,8 @@ class Commander:
         sp = x.setpoints
         if x.mode is CommandMode.NONE:
             return None
+        if x.mode is CommandMode.FOLLOW_FLOW:
+            return self._follow_flow(x, yaw)
         if x.mode is CommandMode.FOLLOW:
             est = x.estimate
             if est is None or not est.valid or v is None:
@@ -161,6 +175,22 @@ class Commander:
         if x.mode is CommandMode.RAMP:
             return self._hold(x.t_s, yaw, v, np.array([0.0, 0.0, -self.cfg.flight.takeoff_climb_mps]))
         return None
+
+    def _follow_flow(self, x: CommandInputs, yaw: float) -> AttitudeCommand:
+        """Law (11) on flow alone: the estimate's w = v/d is what the flow measures (its d and v
+        alone are not observable without a velocity); level at hover thrust without an estimate."""
+        est, sp = x.estimate, x.setpoints
+        ctl = self.controller
+        if est is None or not est.valid:
+            return self._hold(x.t_s, yaw, None, None)
+        if ctl.config.kp != sp.kp or ctl.config.kd != sp.kd:
+            ctl.config = replace(ctl.config, kp=sp.kp, kd=sp.kd)
+        R_t, w_t = self._target_frame(est, x.truth)
+        inp = ControlInput(t_s=x.t_s, w_t=w_t, v_ned=np.zeros(3), R_ned_t=R_t,
+                           hover_thrust_n=self.hover_thrust_n, hold_integrators=True)
+        ref = Reference(omega_star=sp.omega_star, v_star_mps=sp.v_star_mps, yaw_rad=yaw,
+                        course_ned=self.course_ned)
+        return self._sent(ctl.step_flow_only(inp, ref, self.flow_fwd_accel_mps2))
 
     def _target_frame(
         self, est: TerrainEstimate, truth: TruthSample | None

@@ -79,6 +79,8 @@ class LoopStats:
     frames_held: int = 0
     """frames that waited for the attitude at their capture time (VisionChain.attitude_pending)"""
     commands_sent: int = 0
+    flow_only_s: float = 0.0
+    """time followed on flow alone (CommandMode.FOLLOW_FLOW: no velocity source, or it was lost)"""
 
 
 @dataclass(frozen=True, slots=True, eq=False)
@@ -128,6 +130,7 @@ class FlightApp:
         self._newest_seq = -1
         self._last_cmd_t = -1e9
         self._last_mode = CommandMode.NONE
+        self._last_mode_t: float | None = None
         self._snapshot: AppSnapshot | None = None
         self._last_health_t = -1e9
         self._n_transitions_logged = 0
@@ -282,7 +285,9 @@ class FlightApp:
             sent = self._send(t, cmd)
             if new is not None:
                 self.pipeline.vision.refresh_latency(new.t_recv_s)  # after the command: off its path
-            self._last_mode = mode
+            if mode is CommandMode.FOLLOW_FLOW and self._last_mode is mode and self._last_mode_t is not None:
+                self.stats.flow_only_s += t - self._last_mode_t
+            self._last_mode, self._last_mode_t = mode, t
             self.current = FrameState(new or self.current.frame, flow or self.current.flow, est,
                                       cmd or self.current.command)
             if new is not None and sent is not None:
@@ -396,7 +401,8 @@ class FlightApp:
             velocity_integrity=integrity(bias, self.cfg.estimator.velocity_bias_limit_mps),
             flow_valid_for_s=flow_valid_for_s(self.flow_valid_since_s, t, flow_age,
                                               self.cfg.failsafe.video_stale_s),
-            estimate_valid=est is not None and bool(est.valid))
+            estimate_valid=est is not None and bool(est.valid),
+            velocity_age_s=t - tel.last_velocity_recv_s)
 
     # --- link actions -------------------------------------------------------------------------
 

@@ -101,7 +101,13 @@ class Pipeline:
             tel.on_landed(s)
 
     def on_frame(self, frame: VideoFrame) -> FlowResult:
-        return self.vision.add_frame(frame, self.vision.debiased(self.telemetry.velocity_ned))
+        v = self.telemetry.velocity_ned if self.velocity_fresh(frame.t_recv_s) else None
+        return self.vision.add_frame(frame, self.vision.debiased(v))
+
+    def velocity_fresh(self, t_s: float) -> bool:
+        """A velocity sample arrived within ``failsafe.velocity_lost_s`` (a lost source's last
+        value is never used as if it were current)."""
+        return t_s - self.telemetry.last_velocity_recv_s <= self.cfg.failsafe.velocity_lost_s
 
     def capture_yaw(self) -> None:
         """Hold the current heading (at engage, and at the first attitude)."""
@@ -124,9 +130,10 @@ class Pipeline:
         """The target for ``t_s`` in ``mode``; None when there is nothing to command."""
         if mode is not self.commander.active_mode and self.commander.enter(mode):
             self.telemetry.distance_since_engage_m = 0.0
-        self.telemetry.engaged = mode is CommandMode.FOLLOW
+        self.telemetry.engaged = mode.following
+        v = self.telemetry.v_filt if self.velocity_fresh(t_s) else None
         cmd = self.commander.command(
-            CommandInputs(t_s, mode, estimate, self.vision.debiased(self.telemetry.v_filt), setpoints, truth,
+            CommandInputs(t_s, mode, estimate, self.vision.debiased(v), setpoints, truth,
                           hold_integrators=self.contact_verdict.suspected)
         )
         self._last_cmd = cmd
@@ -143,7 +150,7 @@ class Pipeline:
         a_cmd = None
         if cmd is not None and t_s - cmd.t_s <= COMMAND_MAX_AGE_S:
             a_cmd = commanded_accel_ned(cmd, self.cfg.vehicle.mass_kg)
-        demand = abs(setpoints.v_star_mps) if mode is CommandMode.FOLLOW else 0.0
+        demand = abs(setpoints.v_star_mps) if mode.following else 0.0
         x = ContactInputs(t_s, state, tel.velocity_ned, tel.accel_ned, a_cmd, demand)
         self._contact, verdict = update_contact(self._contact, x, self.contact_params)
         self.contact_verdict = verdict

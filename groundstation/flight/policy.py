@@ -20,6 +20,14 @@ Why the cells are what they are:
 - Video stale or bad flow when up (HOVER, FOLLOWING, CLIMB): hold level (HOLD, at most
   ``failsafe.hold_s``), back where we were when the flow returns, else the fallback mode. While
   LANDING the video plays no part: ignored.
+- Velocity lost (no velocity sample, attitude and IMU arriving: a GPS loss): law (11) needs only the
+  flow (the paper's Remark 4.2: with the speed roughly constant, d stays positive and converges to
+  an unknown constant), so FOLLOWING goes on on flow alone (the velocity loop's integrator kept as
+  a constant forward tilt, the lateral drift held on the lateral flow, the clearance and Lyapunov
+  checks off: they need d) for ``failsafe.flow_only_s``, then LAND; back to the velocity when it
+  returns. Every other airborne state holds on the velocity: LAND (the vehicle's own descent). In
+  the guided take-off the vehicle climbs by itself: an alarm. Not checked at all with
+  ``control.speed_source = "none"``.
 """
 
 from __future__ import annotations
@@ -50,6 +58,7 @@ class Reaction(enum.Enum):
     LAND = "LAND now"
     FALLBACK = "fallback mode now"
     HOLD = "hold level up to hold_s, then the fallback mode"
+    FLOW_ONLY = "follow on flow alone up to flow_only_s, then LAND"
     ALARM = "alarm event, no command"
     IGNORE = "-"
 
@@ -60,18 +69,19 @@ FAULTS: tuple[FailsafeKind, ...] = (
     FailsafeKind.TELEMETRY_STALE,
     FailsafeKind.VIDEO_STALE,
     FailsafeKind.FLOW_QUALITY,
+    FailsafeKind.VELOCITY_LOST,
 )
 
-_L, _T, _V, _F = FAULTS
+_L, _T, _V, _F, _S = FAULTS
 _R = Reaction
 MATRIX: Mapping[Phase, Mapping[FailsafeKind, Reaction]] = MappingProxyType({
-    Phase.TAKEOFF_GUIDED: {_L: _R.STOP, _T: _R.LAND, _V: _R.ALARM, _F: _R.ALARM},
-    Phase.TAKEOFF_RAMP: {_L: _R.STOP, _T: _R.LAND, _V: _R.ALARM, _F: _R.ALARM},
-    Phase.HOVER: {_L: _R.STOP, _T: _R.FALLBACK, _V: _R.HOLD, _F: _R.HOLD},
-    Phase.FOLLOWING: {_L: _R.STOP, _T: _R.FALLBACK, _V: _R.HOLD, _F: _R.HOLD},
-    Phase.CLIMB: {_L: _R.STOP, _T: _R.FALLBACK, _V: _R.HOLD, _F: _R.HOLD},
-    Phase.HOLD: {_L: _R.STOP, _T: _R.FALLBACK, _V: _R.HOLD, _F: _R.HOLD},
-    Phase.LANDING: {_L: _R.STOP, _T: _R.ALARM, _V: _R.IGNORE, _F: _R.IGNORE},
+    Phase.TAKEOFF_GUIDED: {_L: _R.STOP, _T: _R.LAND, _V: _R.ALARM, _F: _R.ALARM, _S: _R.ALARM},
+    Phase.TAKEOFF_RAMP: {_L: _R.STOP, _T: _R.LAND, _V: _R.ALARM, _F: _R.ALARM, _S: _R.LAND},
+    Phase.HOVER: {_L: _R.STOP, _T: _R.FALLBACK, _V: _R.HOLD, _F: _R.HOLD, _S: _R.LAND},
+    Phase.FOLLOWING: {_L: _R.STOP, _T: _R.FALLBACK, _V: _R.HOLD, _F: _R.HOLD, _S: _R.FLOW_ONLY},
+    Phase.CLIMB: {_L: _R.STOP, _T: _R.FALLBACK, _V: _R.HOLD, _F: _R.HOLD, _S: _R.LAND},
+    Phase.HOLD: {_L: _R.STOP, _T: _R.FALLBACK, _V: _R.HOLD, _F: _R.HOLD, _S: _R.LAND},
+    Phase.LANDING: {_L: _R.STOP, _T: _R.ALARM, _V: _R.IGNORE, _F: _R.IGNORE, _S: _R.IGNORE},
 })
 
 _PHASE_OF = {

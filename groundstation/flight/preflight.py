@@ -10,6 +10,7 @@ import logging
 from dataclasses import dataclass, replace
 
 from groundstation.config import Config
+from groundstation.config.sections import SpeedSource
 from groundstation.core.velocity_bias import BiasState, describe, integrity
 from groundstation.flight.records import LogHealth
 from groundstation.ports import (
@@ -128,13 +129,22 @@ def live_checks(report: PreflightReport, health: LinkHealth, video: VideoHealth,
               "offset unknown" if health.clock_offset_s is None else
               f"offset {health.clock_offset_s:.3f} s, RTT "
               f"{(health.rtt_s or 0) * 1e3:.1f} ms"),
-        Check("velocity source", vel_age < 1.0,
-              f"last velocity {vel_age:.1f} s ago" if vel_age < 1e6 else "no velocity received"),
+        velocity_source_check(vel_age, cfg),
         Check("video", video.connected and video.fps >= need * fps_req,
               f"{video.fps:.1f} fps, {video.dropped} dropped, last frame {video.last_frame_age_s:.2f} s ago"),
     ]
     checks += link_identity_checks(health, cfg)
     return report.with_checks(checks)
+
+
+def velocity_source_check(vel_age_s: float, cfg: Config) -> Check:
+    """A velocity within the last second; with ``control.speed_source = "none"`` not needed
+    (the law flies on flow alone) and said so."""
+    seen = f"last velocity {vel_age_s:.1f} s ago" if vel_age_s < 1e6 else "no velocity received"
+    if cfg.control.speed_source is SpeedSource.NONE:
+        return Check("velocity source", True, f"not used (control.speed_source = none: law (11) on "
+                     f"flow alone, a {cfg.control.flow_only_tilt_deg:g} deg forward tilt); {seen}")
+    return Check("velocity source", vel_age_s < 1.0, seen)
 
 
 def link_identity_checks(health: LinkHealth, cfg: Config) -> list[Check]:

@@ -21,6 +21,7 @@ from dataclasses import dataclass, field
 
 from groundstation.config import Config
 from groundstation.config.flight import ClearanceAction, ContactAction, FallbackMode, TakeoffMethod
+from groundstation.config.sections import SpeedSource
 from groundstation.core.safety import (
     FailsafeKind,
     LyapunovMonitor,
@@ -75,6 +76,8 @@ class Supervisor:
     _gate_fault: bool = False
     _contact_climb_since: float | None = None
     _alarms: set[FailsafeKind] = field(default_factory=set)
+    flow_only_since_s: float | None = None
+    """when following went on on flow alone after a velocity loss (None: on the velocity)"""
 
     _outbox: list[Action] = field(default_factory=list)
 
@@ -203,6 +206,11 @@ class Supervisor:
         if obs.velocity_integrity is not None:  # reported only (issue 13): the flight goes on
             found[FailsafeKind.VELOCITY_SOURCE] = obs.velocity_integrity
             self._alarm(t, FailsafeKind.VELOCITY_SOURCE, obs.velocity_integrity)
+        if self.flow_only_since_s is not None and FailsafeKind.VELOCITY_LOST not in found:
+            self.failsafes.append(FailsafeEvent(
+                t, FailsafeKind.VELOCITY_LOST, "following on the velocity again",
+                f"velocity back after {t - self.flow_only_since_s:.1f} s on flow alone", alarm=True))
+            self.flow_only_since_s = None
         acted = self._apply_matrix(t, s, found)
         if acted is not None:
             return acted
@@ -215,6 +223,8 @@ class Supervisor:
             return contact
         video = found.get(FailsafeKind.VIDEO_STALE) or found.get(FailsafeKind.FLOW_QUALITY)
         if s is FlightState.FOLLOWING:
+            if self._follow_mode() is CommandMode.FOLLOW_FLOW:
+                return CommandMode.FOLLOW_FLOW  # d is not known: no clearance or Lyapunov check
             kind = next((k for k in (FailsafeKind.CLEARANCE_LOW, FailsafeKind.LYAPUNOV_RISING)
                          if k in found), None)
             if kind is not None:
@@ -232,7 +242,7 @@ class Supervisor:
             if not video:
                 engaged = self.engaged_at_s is not None
                 self.fsm.go(t, FlightState.FOLLOWING if engaged else FlightState.HOVER, "flow back")
-                return CommandMode.FOLLOW if self.engaged_at_s is not None else self._hover_mode()
+                return self._follow_mode() if self.engaged_at_s is not None else self._hover_mode()
             if self.fsm.time_in_state(t) >= fs.hold_s:
                 self._fallback(t, fs.fallback_mode, f"video/flow not back after {fs.hold_s:g} s")
                 return CommandMode.NONE
@@ -242,7 +252,7 @@ class Supervisor:
             if clear and self.fsm.time_in_state(t) >= 1.0:
                 self._reset_lyapunov(t)
                 self.fsm.go(t, FlightState.FOLLOWING, "clearance recovered")
-                return CommandMode.FOLLOW
+                return self._follow_mode()
             if self.fsm.time_in_state(t) > 6.0:
                 self._fallback(t, fs.fallback_mode, "climb did not recover the clearance")
                 return CommandMode.NONE
@@ -268,6 +278,18 @@ class Supervisor:
             if r is Reaction.ALARM:
                 self._alarm(t, kind, why)
                 continue
+            if r is Reaction.FLOW_ONLY:
+                fs = self.cfg.failsafe
+                if self.flow_only_since_s is None:  # the flight goes on (a plan too): an alarm
+                    self.flow_only_since_s = t
+                    self.failsafes.append(FailsafeEvent(t, kind, Reaction.FLOW_ONLY.value.replace(
+                        "flow_only_s", f"{fs.flow_only_s:g} s"), why, alarm=True))
+                elif t - self.flow_only_since_s >= fs.flow_only_s:
+                    self._failsafe(t, kind, "LAND", f"{why}; followed on flow alone for "
+                                   f"{t - self.flow_only_since_s:.1f} s")
+                    self._fallback(t, FallbackMode.LAND, f"{kind.value} in {phase.value}")
+                    return CommandMode.NONE
+                continue  # the follow's own rules, on flow alone
             if r is Reaction.HOLD:
                 if s is FlightState.HOLD:
                     return None  # the hold's own clock decides (hold_s)
@@ -353,14 +375,21 @@ class Supervisor:
             obs.clearance_m if self.fsm.state is FlightState.FOLLOWING else None,
             excess,
             obs.heartbeat_age_s,
+            obs.velocity_age_s if self.cfg.control.speed_source is SpeedSource.VELOCITY else 0.0,
         )
 
     def _limits(self) -> SafetyLimits:
         f = self.cfg.failsafe
         return SafetyLimits(
             f.video_stale_s, f.telemetry_stale_s, f.link_lost_s, f.d_min_m, f.lyapunov_rise_tol,
-            f.heartbeat_stale_s,
+            f.heartbeat_stale_s, f.velocity_lost_s,
         )
+
+    def _follow_mode(self) -> CommandMode:
+        """Law (11) on the velocity, or on flow alone (no velocity source, or it was lost)."""
+        if self.cfg.control.speed_source is SpeedSource.NONE or self.flow_only_since_s is not None:
+            return CommandMode.FOLLOW_FLOW
+        return CommandMode.FOLLOW
 
     def _pilot_override(self, st: VehicleStatus, t: float) -> bool:
         """A mode we did not ask for, once our own last mode change has shown in the heartbeat."""

@@ -23,6 +23,13 @@ class CommandMode(enum.Enum):
     """thrust-ramp take-off: climb at the take-off climb rate"""
     FOLLOW = "follow"
     """law (11)"""
+    FOLLOW_FLOW = "follow_flow"
+    """law (11) on flow alone: a constant forward tilt, the lateral drift on the lateral flow (no
+    velocity: control.speed_source = none, or the velocity source lost while following)"""
+
+    @property
+    def following(self) -> bool:
+        return self in (CommandMode.FOLLOW, CommandMode.FOLLOW_FLOW)
 
 
 class ActionKind(enum.Enum):
@@ -71,6 +78,8 @@ class Observations:
     there is no usable flow now (readiness.update_flow_streak)"""
     estimate_valid: bool = False
     """the estimator's own validity flag of the estimate (clearance_m is its d either way)"""
+    velocity_age_s: float = 0.0
+    """since the last velocity sample arrived"""
 
 
 @dataclass(frozen=True)

@@ -84,6 +84,8 @@ def _fault(cfg, kind: FailsafeKind) -> dict[str, float]:
         return {"telemetry_age_s": f.telemetry_stale_s + 0.01}
     if kind is FailsafeKind.VIDEO_STALE:
         return {"frame_age_s": f.video_stale_s + 0.01, "valid_flow_age_s": f.video_stale_s + 0.01}
+    if kind is FailsafeKind.VELOCITY_LOST:
+        return {"velocity_age_s": f.velocity_lost_s + 0.1}
     return {"valid_flow_age_s": f.video_stale_s + 0.01}
 
 
@@ -99,6 +101,10 @@ def test_every_cell_of_the_matrix(phase, kind):
     veh.settle(t)
     r = reaction(phase, kind)
     fault = dict(keep, **_fault(cfg, kind))
+    if phase is Phase.HOLD and kind is FailsafeKind.VELOCITY_LOST:
+        # the video fault (before it in precedence) keeps the hold's own clock: the velocity's cell
+        # decides once the flow is back
+        fault = {"height_m": keep["height_m"], **_fault(cfg, kind)}
     mode = sup.step(obs(veh, t, **fault))
     actions = sup.take_actions()
     modes = [a.mode for a in actions if a.kind is ActionKind.SET_MODE]
@@ -132,6 +138,22 @@ def test_every_cell_of_the_matrix(phase, kind):
     elif r is Reaction.LAND:
         assert mode is CommandMode.NONE and modes == [FlightMode.LAND]
         assert fsm.state is FlightState.LANDING
+    elif r is Reaction.FLOW_ONLY:
+        # law (11) on flow alone, no clearance check (d unknown), LAND after flow_only_s
+        assert mode is CommandMode.FOLLOW_FLOW and fsm.state is FlightState.FOLLOWING and not modes
+        low = dict(fault, clearance_m=0.5 * cfg.failsafe.d_min_m)
+        assert sup.step(obs(veh, t + DT, **low)) is CommandMode.FOLLOW_FLOW
+        assert fsm.state is FlightState.FOLLOWING and len(sup.failsafes) == n_fs + 1
+        # the velocity back: on the velocity again, said so
+        assert sup.step(obs(veh, t + 2 * DT, **keep)) is CommandMode.FOLLOW
+        assert sup.failsafes[-1].alarm and "velocity back" in sup.failsafes[-1].reason
+        # lost again and for good: LAND once flow_only_s has passed
+        t2 = t + 3 * DT
+        assert sup.step(obs(veh, t2, **fault)) is CommandMode.FOLLOW_FLOW
+        t_end = t2 + cfg.failsafe.flow_only_s + 0.01
+        assert sup.step(obs(veh, t_end, **fault)) is CommandMode.NONE
+        assert [a.mode for a in sup.take_actions()] == [FlightMode.LAND]
+        assert fsm.state is FlightState.LANDING and "flow alone" in sup.failsafes[-1].reason
     elif r is Reaction.FALLBACK:
         assert mode is CommandMode.NONE and modes == [FlightMode.ALT_HOLD]  # the configured fallback
         assert fsm.state is FlightState.ABORTED

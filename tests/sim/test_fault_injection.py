@@ -37,17 +37,24 @@ def test_link_faults_on_the_emulators_wire():
     assert "HEARTBEAT" in during and "ATTITUDE" not in during and "RAW_IMU" not in during
     runner.advance_to(5.0)
     assert "ATTITUDE" in _names(codec, gs_end.read())  # back on schedule
+    runner.inject_fault("position", 1.0)  # a GPS loss: the position messages stop, nothing else
+    runner.advance_to(5.9)
+    during = _names(codec, gs_end.read())
+    assert "ATTITUDE" in during and "LOCAL_POSITION_NED" not in during
+    assert "GLOBAL_POSITION_INT" not in during
+    runner.advance_to(7.0)
+    assert "LOCAL_POSITION_NED" in _names(codec, gs_end.read())
     runner.inject_fault("silent", 2.0)
-    runner.advance_to(6.9)
+    runner.advance_to(8.9)
     assert gs_end.read() == b""  # nothing at all, the heartbeat neither
-    runner.advance_to(8.0)
+    runner.advance_to(10.0)
     assert "HEARTBEAT" in _names(codec, gs_end.read())
     with pytest.raises(ValueError):
         runner.inject_fault("rain", 1.0)
     with pytest.raises(ValueError):
         runner.inject_fault("video", -1.0)
-    assert runner.inject_fault("video", 1.0) == pytest.approx(8.0, abs=0.01)
-    assert world.dropouts[-1].t_s == pytest.approx(8.0, abs=0.01)
+    assert runner.inject_fault("video", 1.0) == pytest.approx(10.0, abs=0.01)
+    assert world.dropouts[-1].t_s == pytest.approx(10.0, abs=0.01)
 
 
 @pytest.mark.slow

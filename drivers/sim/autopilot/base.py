@@ -32,6 +32,9 @@ from groundstation.core.frames import quat_to_euler
 
 log = logging.getLogger(__name__)
 
+#: what a GPS loss silences (sim.link_faults kind "position")
+POSITION_MESSAGES = frozenset({mav.MAVLINK_MSG_ID_LOCAL_POSITION_NED, mav.MAVLINK_MSG_ID_GLOBAL_POSITION_INT})
+
 
 def true_thrust_curve(world: Any) -> tuple[float, float]:
     """(thrust_max_n, hover_throttle) of the world's true vehicle (WORLD_API.md "Changes")."""
@@ -181,6 +184,8 @@ class EmulatorBase:
             if fault is not LinkFaultKind.HEARTBEAT:
                 self.send_heartbeat()
         due = self.ep.due(t)  # consumed in a telemetry fault too: the streams restart on schedule
+        if fault is LinkFaultKind.POSITION:
+            due = [m for m in due if m not in POSITION_MESSAGES]
         if fault is not LinkFaultKind.TELEMETRY:
             for mid in due:
                 builder = telemetry.BUILDERS.get(mid)
