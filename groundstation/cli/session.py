@@ -31,7 +31,7 @@ from groundstation.flight.plan import Plan, PlanStep
 from groundstation.flight.requests import Request
 from groundstation.flight.types import ExitReason
 from groundstation.logs.recorder import FlightRecorder
-from groundstation.logs.report import build_report
+from groundstation.logs.report import build_report, latency_summary
 from groundstation.ports import Clock, TruthSource, VehicleLink, VideoSource
 
 log = logging.getLogger(__name__)
@@ -111,6 +111,7 @@ class FlightRun:
             disarmed,
             takeoff_ready=snap.takeoff_ready if snap is not None else (),
             engage_ready=snap.engage_ready if snap is not None else (),
+            exciting=app.supervisor.excitation.active,
         )
         if self.plan.exit_reason is ExitReason.NOT_READY and not self._said_not_ready:
             self._said_not_ready = True
@@ -212,6 +213,8 @@ class FlightRun:
             "frames_held": app.stats.frames_held,  # waited for the attitude at their capture time
             "velocity_bias": velocity_bias_summary(app.pipeline.vision.bias,
                                                    self.cfg.estimator.velocity_bias),
+            "video_latency": latency_summary(app.pipeline.vision.latency_status, app.latency_at_engage,
+                                             sup.excitation.runs, app.t_start_s),
         }
         if self.sim is not None:
             extra["hover_throttle_true"] = self.sim.hover_throttle_true

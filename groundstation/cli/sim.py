@@ -114,6 +114,7 @@ def summary_text(rep: dict) -> str:
         f"  hover throttle estimated {f(rep.get('hover_throttle_final'))}"
         + (f" (true {f(rep.get('hover_throttle_true'))})" if rep.get("hover_throttle_true") else ""),
         f"  velocity source: {(rep.get('velocity_bias') or {}).get('status', '-')}",
+        f"  video latency: {(rep.get('video_latency') or {}).get('text', '-')}",
     ]
     if rep.get("plan_detail") and rep["exit_reason"] != ExitReason.COMPLETED.value:
         lines.append(f"  plan: {rep['plan_detail']}")  # e.g. why take-off or engage was not ready

@@ -5,7 +5,10 @@ from __future__ import annotations
 import enum
 from dataclasses import dataclass
 
+import numpy as np
+
 from groundstation.config.spec import param
+from groundstation.core.excitation import ExcitationAxis, ExcitationParams
 
 
 class TakeoffMethod(enum.Enum):
@@ -58,6 +61,21 @@ class FlightConfig:
         0.0, lo=0.0, hi=10000.0, unit="m", doc="plan: or until this distance is flown (0 = time only)"
     )
     land_timeout_s: float = param(60.0, lo=5.0, hi=600.0, unit="s")
+    excite_before_engage: bool = param(
+        True, doc="plan: oscillate in the hover before engaging until the online video-latency "
+                  "estimate is confident (core/excitation.py; the dashboard can request it too)")
+    excite_axis: ExcitationAxis = param(
+        ExcitationAxis.ROLL, choices=tuple(ExcitationAxis),
+        doc="roll (a sideways tilt, within control.tilt_max_deg like every tilt) or yaw (no tilt; "
+            "a slow yaw response may leave it under video.latency_min_excitation_rad_s)")
+    excite_amplitude_deg: float = param(4.0, lo=0.5, hi=10.0, unit="deg",
+                                        doc="peak angle of the latency excitation")
+    excite_frequency_hz: float = param(1.0, lo=0.2, hi=3.0, unit="Hz",
+                                       doc="frequency of the latency excitation")
+    excite_duration_s: float = param(
+        10.0, lo=1.0, hi=60.0, unit="s",
+        doc="longest latency excitation (it ends at the next zero of its sine once the estimate "
+            "is confident)")
     hold_k_vel_per_s: float = param(
         1.0, lo=0.1, hi=10.0, unit="1/s", doc="velocity gain of the ground station's level hold"
     )
@@ -71,6 +89,12 @@ class FlightConfig:
     log_fsync_interval_s: float = param(
         1.0, lo=0.1, hi=2.0, unit="s", doc="the flight log is fsync'd at least this often while writing"
     )
+
+
+    def excitation(self) -> ExcitationParams:
+        """The latency excitation's parameters (core units)."""
+        return ExcitationParams(self.excite_axis, float(np.radians(self.excite_amplitude_deg)),
+                                self.excite_frequency_hz, self.excite_duration_s)
 
 
 @dataclass(frozen=True)

@@ -106,6 +106,13 @@ class LatencyEstimator:
         self._img.append((float(t0_arrival_s), float(t1_arrival_s), w))
         self._prune()
 
+    def clear(self) -> None:
+        """Forget the data so far (the latency excitation starts a fresh window: the quiet hover
+        before it would only dilute its rotation below the excitation floor)."""
+        self._gt.clear()
+        self._gw.clear()
+        self._img.clear()
+
     def _prune(self) -> None:
         newest = max(self._gt[-1] if self._gt else -np.inf,
                      self._img[-1][1] if self._img else -np.inf)
@@ -185,3 +192,42 @@ class LatencyEstimator:
         return LatencyEstimate(latency_s=tau, sigma_s=sigma, correlation=r_pk,
                                excitation_rad_s=exc, n_pairs=n, confidence=float(conf),
                                confident=confident)
+
+
+@dataclass(frozen=True)
+class LatencyStatus:
+    """Which video latency the flight uses, and why: "measured" (a confident online estimate, the
+    newest one kept until another replaces it) or "configured only"."""
+
+    latency_s: float
+    """the latency in use"""
+    configured_s: float
+    measured: bool
+    """the latency in use is the online estimate (confident at ``t_measured_s``)"""
+    estimate: LatencyEstimate | None
+    """the newest estimate (confident or not); None before the first"""
+    measured_sigma_s: float | None = None
+    t_measured_s: float | None = None
+    """ground time of the confident estimate in use"""
+    online: bool = True
+    """video.latency_online: the estimate may replace the configured value"""
+
+    @property
+    def source(self) -> str:
+        return "measured" if self.measured else "configured only"
+
+    def text(self) -> str:
+        """``"measured 151 ms ± 1.2 ms (configured 80 ms)"`` or ``"configured only: 80 ms (...)"``."""
+        if self.measured:
+            sig = "" if self.measured_sigma_s is None else f" ± {self.measured_sigma_s * 1e3:.1f} ms"
+            conf = f"configured {self.configured_s * 1e3:.0f} ms"
+            return f"measured {self.latency_s * 1e3:.0f} ms{sig} ({conf})"
+        e = self.estimate
+        if not self.online:
+            why = "online estimate off (video.latency_online = false)"
+        elif e is None or e.n_pairs == 0:
+            why = "no estimate yet"
+        else:
+            why = (f"estimate not confident: {e.latency_s * 1e3:.0f} ms, correlation "
+                   f"{e.correlation:.2f}, rotation {e.excitation_rad_s:.3f} rad/s RMS")
+        return f"configured only: {self.configured_s * 1e3:.0f} ms ({why})"

@@ -24,6 +24,7 @@ from groundstation.core.control import (
     velocity_hold_thrust_vector,
 )
 from groundstation.core.estimator import TerrainEstimate
+from groundstation.core.excitation import ExcitationAxis
 from groundstation.core.frames import GRAVITY_MPS2, frame_from_normal_and_heading
 from groundstation.core.thrust import HoverEstimate, HoverEstimatorConfig, update_hover_estimate
 from groundstation.core.types import AttitudeCommand, ImuSample
@@ -48,6 +49,8 @@ class CommandInputs:
     """simulation only: the rangefinder baseline and the KNOWN slope mode read it"""
     hold_integrators: bool = False
     """ground contact suspected: the law's integrators stay where they are"""
+    excitation_rad: float = 0.0
+    """EXCITE: the latency excitation's angle now (on ``flight.excite_axis``)"""
 
 
 class Commander:
@@ -153,6 +156,11 @@ class Commander:
             return self._hold(x.t_s, yaw, v, None)
         if x.mode is CommandMode.HOLD_LEVEL:
             return self._hold(x.t_s, yaw, v, np.zeros(3))
+        if x.mode is CommandMode.EXCITE:
+            a = float(x.excitation_rad)
+            if self.cfg.flight.excite_axis is ExcitationAxis.YAW:
+                return self._hold(x.t_s, yaw + a, v, np.zeros(3))
+            return self._hold(x.t_s, yaw, v, np.zeros(3), roll_rad=a)
         if x.mode is CommandMode.CLIMB:
             target = sp.v_star_mps * self.course_ned + np.array([0.0, 0.0, -self.cfg.failsafe.climb_rate_mps])
             return self._hold(x.t_s, yaw, v, target)
@@ -180,14 +188,21 @@ class Commander:
         yaw: float,
         v: NDArray[np.float64] | None,
         v_target: NDArray[np.float64] | None,
+        roll_rad: float = 0.0,
     ) -> AttitudeCommand:
-        """Level hold (or a velocity target) through the same limits as the law."""
+        """Level hold (or a velocity target) through the same limits as the law. ``roll_rad``:
+        a roll about the held heading added to the hold (the latency excitation), as the sideways
+        part of the thrust vector that it takes: the tilt limit below bounds it like any tilt."""
         if v is None or v_target is None:
             u = np.array([0.0, 0.0, self.hover_thrust_n])
         else:
             u = velocity_hold_thrust_vector(
                 v, v_target, self.cfg.flight.hold_k_vel_per_s, self.mass_kg, self.hover_thrust_n
             )
+        if roll_rad != 0.0:
+            # body z (FRD) rolled by φ about the heading leans against body y: u_h -= tan φ u_z y_h
+            y_h = np.array([-np.sin(yaw), np.cos(yaw), 0.0])
+            u = u - np.tan(roll_rad) * float(u[2]) * y_h
         u, active = limit_thrust_vector(u, self.limits)
         q, T = attitude_from_thrust_vector(u, yaw)
         return self._sent(AttitudeCommand(t_s=t_s, q_ned_frd=q, thrust_n=T, saturated=active))

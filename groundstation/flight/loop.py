@@ -27,6 +27,7 @@ from dataclasses import dataclass, field
 from groundstation.config import Config
 from groundstation.core.contact import ContactVerdict
 from groundstation.core.estimator import TerrainEstimate
+from groundstation.core.latency import LatencyStatus
 from groundstation.core.types import AttitudeCommand, StatusText
 from groundstation.core.velocity_bias import integrity
 from groundstation.flight.actions import ActionRunner
@@ -39,6 +40,7 @@ from groundstation.flight.preflight import (
     live_checks,
     run_parameter_checks,
     velocity_integrity_check,
+    video_latency_check,
 )
 from groundstation.flight.readiness import flow_valid_for_s, update_flow_streak
 from groundstation.flight.records import FlightLog, FlowResult, TickRecord
@@ -134,6 +136,11 @@ class FlightApp:
         self._n_failsafes_logged = 0
         self._statustexts: list[StatusText] = []
         self.connected = False
+        self._exciting = False
+        """the latency excitation ran when this iteration's frame was processed (its flow is
+        for the latency estimate only)"""
+        self.latency_at_engage: tuple[float, LatencyStatus] | None = None
+        """(time, the video latency in use) at the first accepted engage (the report's)"""
 
     # --- lifecycle --------------------------------------------------------------------------------
 
@@ -151,7 +158,8 @@ class FlightApp:
             self.preflight = self.preflight.with_checks(
                 [flight_log_check(self.flight_log.health(), self.cfg)])
         self.preflight = self.preflight.with_checks(
-            [velocity_integrity_check(self.pipeline.vision.bias, self.cfg, waiting=True)])
+            [velocity_integrity_check(self.pipeline.vision.bias, self.cfg, waiting=True),
+             video_latency_check(self.pipeline.vision.latency_status, self.cfg)])
         ht = self.preflight.hover_throttle
         self.link.set_hover_throttle(ht, self.pipeline.hover_thrust_n)
         self.pipeline.commander.set_hover_throttle(ht)
@@ -199,8 +207,10 @@ class FlightApp:
                                       accepted=res.accepted, reason=res.reason)
             log.info("request %s from %s: %s (%s)", req.kind.value, req.source,
                      "accepted" if res.accepted else "refused", res.reason)
-            if res.accepted and req.kind is RequestKind.ENGAGE:
-                self.pipeline.capture_yaw()
+            if res.accepted and req.kind in (RequestKind.ENGAGE, RequestKind.EXCITE):
+                self.pipeline.capture_yaw()  # the heading held (and oscillated about)
+            if res.accepted and req.kind is RequestKind.ENGAGE and self.latency_at_engage is None:
+                self.latency_at_engage = (obs.t_s, self.pipeline.vision.latency_status)
             return res
 
     def snapshot(self) -> AppSnapshot | None:
@@ -259,6 +269,10 @@ class FlightApp:
             self._drain_results(t)
             self._take_samples()
             new = self._frame_to_process(frame, t)
+            exciting = self.supervisor.excitation.active
+            if exciting and not self._exciting:
+                self.pipeline.vision.restart_latency()
+            self._exciting = exciting
             flow = self._process_frame(new) if new is not None else None
             t_frontend = stage.lap()
             est = self.pipeline.estimate(t)
@@ -274,14 +288,16 @@ class FlightApp:
                 new is not None or due or mode is not self._last_mode)
             cmd = None
             sp = self.supervisor.setpoints
+            excite = self.supervisor.excitation.angle_rad(t) if mode is CommandMode.EXCITE else 0.0
             if commanded:
-                cmd = self.pipeline.command(t, mode, sp, est, truth)
+                cmd = self.pipeline.command(t, mode, sp, est, truth, excitation_rad=excite)
             elif mode is not self._last_mode:
                 self.pipeline.command(t, CommandMode.NONE, sp, est, truth)  # leave the old mode
             t_control = stage.lap()
             sent = self._send(t, cmd)
             if new is not None:
-                self.pipeline.vision.refresh_latency(new.t_recv_s)  # after the command: off its path
+                # after the command: off its path
+                self.pipeline.vision.refresh_latency(new.t_recv_s, self._exciting)
             self._last_mode = mode
             self.current = FrameState(new or self.current.frame, flow or self.current.flow, est,
                                       cmd or self.current.command)
@@ -299,7 +315,8 @@ class FlightApp:
                     state=self.fsm.state.value, setpoints=sp, engaged_at_s=self.supervisor.engaged_at_s,
                     yaw_hold_rad=self.pipeline.commander.yaw_hold_rad,
                     hover_throttle=self.pipeline.hover_throttle, command=cmd,
-                    truth=truth if new is not None else None))
+                    truth=truth if new is not None else None, excitation_rad=excite if commanded else 0.0,
+                    flow_to_estimator=not self._exciting))
             self._snapshot = build_snapshot(self, t, obs, mode, truth, health, video_health)
         self.stats.loop_ms.append(stage.total_ms())
         if len(self.stats.loop_ms) > 200000:
@@ -343,7 +360,7 @@ class FlightApp:
         if self._last_seq >= 0 and frame.seq > self._last_seq + 1:
             self.stats.frames_skipped += frame.seq - self._last_seq - 1
         self._last_seq = frame.seq
-        flow = self.pipeline.on_frame(frame)
+        flow = self.pipeline.on_frame(frame, to_estimator=not self._exciting)
         self.stats.frames_processed += 1
         self.last_frame_recv_s = frame.t_recv_s
         self.flow_valid_since_s = update_flow_streak(
@@ -384,6 +401,8 @@ class FlightApp:
         if self.flight_log is not None:
             self.preflight = self.preflight.with_checks(
                 [flight_log_check(self.flight_log.health(), self.cfg)])
+        lat = p.vision.latency_status
+        self.preflight = self.preflight.with_checks([video_latency_check(lat, self.cfg)])
         flow_age = t - self.last_valid_flow_recv_s
         return Observations(
             t_s=t, status=self.link.status, heartbeat_age_s=health.heartbeat_age_s,
@@ -396,7 +415,8 @@ class FlightApp:
             velocity_integrity=integrity(bias, self.cfg.estimator.velocity_bias_limit_mps),
             flow_valid_for_s=flow_valid_for_s(self.flow_valid_since_s, t, flow_age,
                                               self.cfg.failsafe.video_stale_s),
-            estimate_valid=est is not None and bool(est.valid))
+            estimate_valid=est is not None and bool(est.valid),
+            latency_measured_at_s=lat.t_measured_s)
 
     # --- link actions -------------------------------------------------------------------------
 

@@ -63,7 +63,12 @@ class NewSetpoints:
     setpoints: Setpoints
 
 
-Effect = LandNow | RunAction | StartArming | TakeOff | Engage | Disengage | NewSetpoints
+@dataclass(frozen=True)
+class Excite:
+    """Start the latency excitation (in HOVER)."""
+
+
+Effect = LandNow | RunAction | StartArming | TakeOff | Engage | Disengage | NewSetpoints | Excite
 
 
 @dataclass(frozen=True)
@@ -81,7 +86,7 @@ def _accept(reason: str, effect: Effect) -> Decision:
 
 
 def decide(req: Request, state: FlightState, obs: Observations, sp: Setpoints, cfg: Config) -> Decision:
-    """ARM, DISARM, TAKEOFF, ENGAGE, DISENGAGE, LAND/ABORT, SET_GAINS, SET_SETPOINTS."""
+    """ARM, DISARM, TAKEOFF, ENGAGE, DISENGAGE, LAND/ABORT, SET_GAINS, SET_SETPOINTS, EXCITE."""
     s = state
     k = req.kind
     if k in (RequestKind.ABORT, RequestKind.LAND):
@@ -133,6 +138,15 @@ def decide(req: Request, state: FlightState, obs: Observations, sp: Setpoints, c
             "terrain following",
             Engage("operator engage" + (" (override of region (23))" if req.override else "")),
         )
+    if k is RequestKind.EXCITE:
+        if s is not FlightState.HOVER:
+            return _refuse(f"cannot run the latency excitation in state {s.value} (only in HOVER)")
+        if not cfg.video.latency_online:
+            return _refuse("the online latency estimate is off (video.latency_online = false): "
+                           "an excitation would change nothing")
+        f = cfg.flight
+        return _accept(f"latency excitation: {f.excite_axis.value} ±{f.excite_amplitude_deg:g}° at "
+                       f"{f.excite_frequency_hz:g} Hz, at most {f.excite_duration_s:g} s", Excite())
     if k is RequestKind.DISENGAGE:
         if s not in (FlightState.FOLLOWING, FlightState.CLIMB, FlightState.HOLD):
             return _refuse(f"not following (state {s.value})")

@@ -100,8 +100,10 @@ class Pipeline:
         elif isinstance(s, LandedStateSample):
             tel.on_landed(s)
 
-    def on_frame(self, frame: VideoFrame) -> FlowResult:
-        return self.vision.add_frame(frame, self.vision.debiased(self.telemetry.velocity_ned))
+    def on_frame(self, frame: VideoFrame, to_estimator: bool = True) -> FlowResult:
+        """``to_estimator=False``: for the latency estimate only (VisionChain.add_frame)."""
+        return self.vision.add_frame(frame, self.vision.debiased(self.telemetry.velocity_ned),
+                                     to_estimator)
 
     def capture_yaw(self) -> None:
         """Hold the current heading (at engage, and at the first attitude)."""
@@ -120,14 +122,17 @@ class Pipeline:
         setpoints: Setpoints,
         estimate: TerrainEstimate | None,
         truth: TruthSample | None = None,
+        *,
+        excitation_rad: float = 0.0,
     ) -> AttitudeCommand | None:
-        """The target for ``t_s`` in ``mode``; None when there is nothing to command."""
+        """The target for ``t_s`` in ``mode``; None when there is nothing to command.
+        ``excitation_rad``: the latency excitation's angle (mode EXCITE)."""
         if mode is not self.commander.active_mode and self.commander.enter(mode):
             self.telemetry.distance_since_engage_m = 0.0
         self.telemetry.engaged = mode is CommandMode.FOLLOW
         cmd = self.commander.command(
             CommandInputs(t_s, mode, estimate, self.vision.debiased(self.telemetry.v_filt), setpoints, truth,
-                          hold_integrators=self.contact_verdict.suspected)
+                          hold_integrators=self.contact_verdict.suspected, excitation_rad=excitation_rad)
         )
         self._last_cmd = cmd
         return cmd

@@ -1,6 +1,10 @@
 """Scripted flights for repeatable tests (``--plan auto`` or a TOML plan): arm, take off, settle,
 engage, follow for a time or distance, land, disarm; any failsafe ends the plan (issue 6 §4).
 
+The settle in the hover runs the latency excitation (``flight.excite_before_engage``, on by
+default: RequestKind.EXCITE) and lasts until both ``flight.settle_s`` and the excitation are over,
+so that the online video-latency estimate is measured before engaging (issue 13 §6).
+
 Take-off and engage wait for their readiness (:mod:`groundstation.flight.readiness`, the checks the
 supervisor refuses with) up to ``flight.ready_wait_s``; then the plan gives up with the reasons
 (``ExitReason.NOT_READY``): on the ground it disarms, in the air it lands."""
@@ -84,10 +88,11 @@ class Plan:
 
     def step(self, t: float, state: FlightState, n_failsafes: int, distance_m: float,
              last_failsafe: str = "", disarmed: bool = False, *, takeoff_ready: Readiness = (),
-             engage_ready: Readiness = ()) -> Request | None:
+             engage_ready: Readiness = (), exciting: bool = False) -> Request | None:
         """``disarmed``: the vehicle has disarmed since the plan armed it (DISARMED may last a
         single loop before the state machine is READY again). ``takeoff_ready``/``engage_ready``:
-        the readiness now (readiness.takeoff_readiness / engage_readiness)."""
+        the readiness now (readiness.takeoff_readiness / engage_readiness). ``exciting``: the
+        latency excitation is running (the supervisor's)."""
         if self._t0 is None:
             self._t0 = t
             self._t_step = t
@@ -153,9 +158,11 @@ class Plan:
         if s is PlanStep.TAKING_OFF:
             if state is FlightState.HOVER:
                 self._to(t, PlanStep.SETTLING)
+                if self.flight.excite_before_engage:
+                    return Request(RequestKind.EXCITE, source="plan")
             return None
         if s is PlanStep.SETTLING:
-            if t - self._t_step < self.flight.settle_s:
+            if t - self._t_step < self.flight.settle_s or exciting:
                 return None
             self._to(t, PlanStep.ENGAGE_READY)
             self._t_wait = t

@@ -10,6 +10,7 @@ import logging
 from dataclasses import dataclass, replace
 
 from groundstation.config import Config
+from groundstation.core.latency import LatencyStatus
 from groundstation.core.velocity_bias import BiasState, describe, integrity
 from groundstation.flight.records import LogHealth
 from groundstation.ports import (
@@ -197,3 +198,18 @@ def flight_log_check(health: LogHealth, cfg: Config) -> Check:
         return Check("flight log", False,
                      f"{space}, below flight.log_min_free_mb = {cfg.flight.log_min_free_mb:g} MB")
     return Check("flight log", True, f"writable, {space}")
+
+
+def video_latency_check(status: LatencyStatus, cfg: Config) -> Check:
+    """The video latency in use (issue 13 §6): PASS "measured ..." once the online estimate has
+    been confident; "configured only" before that, undecided (....) while it may still be
+    measured (the online estimate on), a WARN when it never will (video.latency_online = false).
+    Never critical: the configured latency flies, only less accurately when it is wrong."""
+    text = status.text()
+    if status.measured:
+        return Check("video latency", True, text, critical=False)
+    if not status.online:
+        return Check("video latency", False, text, critical=False)
+    how = ("the excitation in the hover before engage measures it" if cfg.flight.excite_before_engage
+           else "needs rotation to be measured: request the latency excitation in the hover")
+    return Check("video latency", None, f"{text}; {how}", critical=False)

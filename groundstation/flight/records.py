@@ -91,6 +91,10 @@ class TickRecord:
     command: AttitudeCommand | None
     truth: TruthSample | None
     """simulator truth, with frames only"""
+    excitation_rad: float = 0.0
+    """the latency excitation's angle commanded (mode EXCITE), for replay"""
+    flow_to_estimator: bool = True
+    """False while the latency excitation runs: the frame's flow fed the latency estimate only"""
 
 
 @dataclass(frozen=True, slots=True)

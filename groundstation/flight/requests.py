@@ -17,6 +17,9 @@ class RequestKind(enum.Enum):
     LAND = "land"
     SET_SETPOINTS = "set_setpoints"
     SET_GAINS = "set_gains"
+    EXCITE = "excite"
+    """in HOVER: the latency excitation (core/excitation.py) until the online latency estimate is
+    confident or ``flight.excite_duration_s`` is over"""
 
 
 @dataclass(frozen=True)

@@ -104,6 +104,15 @@ class AppSnapshot:
     """the velocity source's estimated bias against the position (status line, issue 13)"""
     cfg: Config | None = None
     """the configuration the readiness is checked against (None: no readiness, every check absent)"""
+    video_latency_measured: bool = False
+    """the video latency in use (``video_latency_s``) is the online estimate, measured (True), or
+    the configured value only (False) (issue 13 §6)"""
+    video_latency_status: str = ""
+    """that in words: "measured 151 ms ± 1.2 ms (configured 80 ms)" or "configured only: 80 ms
+    (why not measured)" (core.latency.LatencyStatus.text)"""
+    excitation: str = ""
+    """the latency excitation: "not run", "running ..." or "done after ... s: confident" (a
+    RequestKind.EXCITE in HOVER runs it)"""
 
     @functools.cached_property
     def engage_ready(self) -> Readiness:
@@ -155,6 +164,7 @@ def build_snapshot(app: FlightApp, t: float, obs: Observations, mode: CommandMod
     shown = cmd if commanding else None
     fl = None if cur.flow is None else cur.flow.measurement
     trs = app.fsm.transitions
+    lat = p.vision.latency_status
     return AppSnapshot(
         t_s=t, state=state, state_reason=trs[-1].reason if trs else "",
         command_mode=mode, vehicle_mode=None if st is None else st.mode,
@@ -174,4 +184,6 @@ def build_snapshot(app: FlightApp, t: float, obs: Observations, mode: CommandMod
         flow_inliers=None if fl is None else fl.inlier_px, frames_processed=app.stats.frames_processed,
         truth=truth, terrain=app.truth.terrain() if app.truth is not None else (), observations=obs,
         flight_log=app.flight_log.health() if app.flight_log is not None else None,
-        velocity_bias=bias_status(p.vision.bias, app.cfg.estimator.velocity_bias), cfg=app.cfg)
+        velocity_bias=bias_status(p.vision.bias, app.cfg.estimator.velocity_bias), cfg=app.cfg,
+        video_latency_measured=lat.measured, video_latency_status=lat.text(),
+        excitation=sup.excitation.text(t))

@@ -29,10 +29,12 @@ from groundstation.core.safety import (
     detect_failsafes,
 )
 from groundstation.core.types import FlightMode, VehicleStatus
+from groundstation.flight.excitation import Excitation
 from groundstation.flight.fsm import AIRBORNE, FlightState, Fsm
 from groundstation.flight.operator import (
     Disengage,
     Engage,
+    Excite,
     LandNow,
     NewSetpoints,
     RunAction,
@@ -75,12 +77,15 @@ class Supervisor:
     _gate_fault: bool = False
     _contact_climb_since: float | None = None
     _alarms: set[FailsafeKind] = field(default_factory=set)
+    excitation: Excitation = field(init=False)
+    """the latency excitation in HOVER (RequestKind.EXCITE)"""
 
     _outbox: list[Action] = field(default_factory=list)
 
     def __post_init__(self) -> None:
         c = self.cfg.control
         self.setpoints = Setpoints(c.kp, c.kd, c.omega_star, c.v_star_mps)
+        self.excitation = Excitation(self.cfg.flight.excitation())
 
     def take_actions(self) -> list[Action]:
         """The link actions decided since the last call, in order, for the loop to run (results come
@@ -117,6 +122,10 @@ class Supervisor:
         elif isinstance(e, NewSetpoints):
             self.setpoints = e.setpoints
             self._reset_lyapunov(t)
+        elif isinstance(e, Excite):
+            if self.expected_mode is FlightMode.GUIDED:  # the vehicle's own hold: ours from now on
+                self._set_mode(t, FlightMode.GUIDED_NOGPS, "latency excitation")
+            self.excitation.start(t)
         return d.result
 
     # --- the periodic step ------------------------------------------------------------------------
@@ -127,6 +136,8 @@ class Supervisor:
         st = obs.status
         fs = self.cfg.failsafe
         link_up = obs.message_age_s <= fs.link_lost_s and st is not None
+        # the latency excitation runs in HOVER only: whatever leaves HOVER ends it
+        exciting = self.excitation.update(t, obs.latency_measured_at_s, s is FlightState.HOVER, s.value)
 
         if s is FlightState.DISCONNECTED:
             if link_up:
@@ -248,7 +259,7 @@ class Supervisor:
                 return CommandMode.NONE
             return CommandMode.CLIMB
         if s is FlightState.HOVER:
-            return self._hover_mode()
+            return CommandMode.EXCITE if exciting else self._hover_mode()
         return CommandMode.NONE
 
     def _apply_matrix(self, t: float, s: FlightState, found: dict[FailsafeKind, str]) -> CommandMode | None:

@@ -23,6 +23,8 @@ class CommandMode(enum.Enum):
     """thrust-ramp take-off: climb at the take-off climb rate"""
     FOLLOW = "follow"
     """law (11)"""
+    EXCITE = "excite"
+    """the level hold with the latency excitation's oscillation added (core/excitation.py)"""
 
 
 class ActionKind(enum.Enum):
@@ -71,6 +73,9 @@ class Observations:
     there is no usable flow now (readiness.update_flow_streak)"""
     estimate_valid: bool = False
     """the estimator's own validity flag of the estimate (clearance_m is its d either way)"""
+    latency_measured_at_s: float | None = None
+    """when the video latency in use was measured (a confident online estimate); None while the
+    configured latency is in use"""
 
 
 @dataclass(frozen=True)

@@ -16,13 +16,21 @@ from groundstation.config.vision import latency_params
 from groundstation.core.estimator import TerrainEstimate, TerrainEstimator
 from groundstation.core.frameclock import FrameClock
 from groundstation.core.frontend import FlowFrontEnd
-from groundstation.core.latency import LatencyEstimate, LatencyEstimator, choose_latency
+from groundstation.core.latency import (
+    LatencyEstimate,
+    LatencyEstimator,
+    LatencyStatus,
+    choose_latency,
+)
 from groundstation.core.types import AttitudeSample, ImuSample, PositionSample, VelocitySample
 from groundstation.core.velocity_bias import BiasState
 from groundstation.flight.records import FlowResult
 from groundstation.ports import VideoFrame
 
 LATENCY_REFRESH_S = 2.0
+EXCITATION_REFRESH_S = 0.5
+"""the latency is re-estimated this often while the latency excitation runs (it ends once
+confident: sooner looks end it sooner)"""
 FROZEN_D_FACTOR = 3.0
 """the frozen-video test bounds the distance by this many times the estimate plus 3 sigma"""
 
@@ -38,6 +46,9 @@ class VisionChain:
         self.latency = LatencyEstimator(latency_params(cfg.video))
         self._lat_est: LatencyEstimate | None = None
         self._lat_t = -1e18
+        self._lat_measured: tuple[float, LatencyEstimate] | None = None
+        """(time, estimate) of the newest confident estimate: kept when later ones are not
+        confident (a smooth follow after the excitation), replaced by the next confident one"""
         self.latency_s = cfg.video.latency_s
         self.frame_clock = FrameClock(1.0 / cfg.video.frame_rate_hz)
         self.rejected = 0
@@ -107,8 +118,15 @@ class VisionChain:
             t = fc.peek(frame.seq, t) if peek else fc.smooth(frame.seq, t)
         return t - self.latency_s
 
-    def add_frame(self, frame: VideoFrame, v_ned: NDArray[np.float64] | None) -> FlowResult:
-        """Measure the flow up to ``frame``; usable measurements go into the estimator."""
+    def add_frame(self, frame: VideoFrame, v_ned: NDArray[np.float64] | None,
+                  to_estimator: bool = True) -> FlowResult:
+        """Measure the flow up to ``frame``; usable measurements go into the estimator.
+
+        ``to_estimator=False`` (the latency excitation): the measurement feeds the latency
+        estimate only, and is usable on the front-end's inliers and coverage alone. Its
+        de-rotation rests on the latency being measured: with 70 ms wrong, the oscillation's
+        angular acceleration leaves ~0.1 rad/s of rotation in the flow, which the estimator's gate
+        would rightly refuse (and the hover's flow failsafe would then hold)."""
         t = frame.t_recv_s
         lat = self.latency_s
         t_cap = self._capture_time(frame)
@@ -120,7 +138,7 @@ class VisionChain:
             self.latency.add_image_rate(meas.t0_s + lat, meas.t1_s + lat, meas.omega_img_frd)
             fs = self.cfg.failsafe
             ok = meas.inliers >= fs.min_inliers and meas.coverage >= fs.min_coverage
-            if ok:
+            if ok and to_estimator:
                 info = self.estimator.add_flow(meas)
                 if info is not None and not info.accepted:
                     self.rejected += 1
@@ -128,16 +146,25 @@ class VisionChain:
         return FlowResult(seq=frame.seq, t_recv_s=t, t_capture_s=t_cap, latency_s=lat,
                           status=fe.status.value, measurement=meas, usable=ok)
 
-    def refresh_latency(self, t_s: float) -> None:
-        """Every ``LATENCY_REFRESH_S`` (frame arrival time ``t_s``), re-estimate the video latency
+    def restart_latency(self) -> None:
+        """The latency excitation begins: the online estimate starts from its data alone (the
+        estimate in use, measured or configured, stays until a new one is confident)."""
+        self.latency.clear()
+
+    def refresh_latency(self, t_s: float, exciting: bool = False) -> None:
+        """Every ``LATENCY_REFRESH_S`` (``EXCITATION_REFRESH_S`` while ``exciting``; frame arrival
+        time ``t_s``), re-estimate the video latency
         from the gyro and the image rotation; the loop calls it after the command is sent, so that
-        the correlation (milliseconds) never delays a command. The next frame uses the new value."""
-        if t_s - self._lat_t >= LATENCY_REFRESH_S:
+        the correlation (milliseconds) never delays a command. The next frame uses the new value.
+        A confident estimate stays in use until the next confident one: the rotation it needs
+        (the excitation before engage) is over long before the flight is."""
+        if t_s - self._lat_t >= (EXCITATION_REFRESH_S if exciting else LATENCY_REFRESH_S):
             self._lat_t = t_s
             self._lat_est = self.latency.estimate()
-            self.latency_s = choose_latency(
-                self.cfg.video.latency_s, self._lat_est, self.cfg.video.latency_online
-            )
+            if self._lat_est.confident:
+                self._lat_measured = (t_s, self._lat_est)
+            kept = None if self._lat_measured is None else self._lat_measured[1]
+            self.latency_s = choose_latency(self.cfg.video.latency_s, kept, self.cfg.video.latency_online)
 
     # --- outputs ------------------------------------------------------------------------------
 
@@ -149,6 +176,17 @@ class VisionChain:
         elif est is not None and est.valid:  # at its lower clamp: no bound to trust
             self._d_bound_m = None
         return est
+
+    @property
+    def latency_status(self) -> LatencyStatus:
+        """The latency in use: measured (the newest confident estimate) or configured only."""
+        v = self.cfg.video
+        m = self._lat_measured
+        measured = m is not None and v.latency_online
+        return LatencyStatus(
+            latency_s=self.latency_s, configured_s=v.latency_s, measured=measured,
+            estimate=self._lat_est, measured_sigma_s=m[1].sigma_s if measured and m else None,
+            t_measured_s=m[0] if measured and m else None, online=v.latency_online)
 
     @property
     def latency_confidence(self) -> float | None:

@@ -132,6 +132,7 @@ def replay(folder: str | Path, overrides: list[str] | None = None, cfg: Config |
     pipe = Pipeline(cfg)
     res = ReplayResult()
     last_mode = CommandMode.NONE
+    exciting = False
     try:
         for i, rec in enumerate(records):
             kind = rec["type"]
@@ -143,10 +144,13 @@ def replay(folder: str | Path, overrides: list[str] | None = None, cfg: Config |
                 res.ticks += 1
                 t = rec["t"]
                 fr = None
+                if not rec.get("flow_to_estimator", True) and not exciting:
+                    pipe.vision.restart_latency()  # the latency excitation began (as the loop does)
+                exciting = not rec.get("flow_to_estimator", True)
                 if rec.get("frame_seq") is not None:
                     fr = frames.get(rec["frame_seq"])
                     if fr is not None:
-                        pipe.on_frame(fr)
+                        pipe.on_frame(fr, to_estimator=rec.get("flow_to_estimator", True))
                         res.frames += 1
                 est = pipe.estimate(t)
                 mode = CommandMode(rec["mode"])
@@ -155,12 +159,12 @@ def replay(folder: str | Path, overrides: list[str] | None = None, cfg: Config |
                 cmd = None
                 pipe.contact(t, sp)
                 if rec.get("commanded"):
-                    cmd = pipe.command(t, mode, sp, est)
+                    cmd = pipe.command(t, mode, sp, est, excitation_rad=rec.get("excite_rad", 0.0))
                 elif mode is not last_mode:
                     pipe.command(t, CommandMode.NONE, sp, est)
                 last_mode = mode
                 if fr is not None:
-                    pipe.vision.refresh_latency(fr.t_recv_s)
+                    pipe.vision.refresh_latency(fr.t_recv_s, exciting)
                 if cmd is not None:
                     res.replayed_commands.append(
                         {"t": t, "q": cmd.q_ned_frd.tolist(), "thrust_n": cmd.thrust_n}

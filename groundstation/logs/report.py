@@ -13,6 +13,8 @@ import numpy as np
 
 from groundstation.config import Config
 from groundstation.config.sections import SlopeMode
+from groundstation.core.latency import LatencyStatus
+from groundstation.flight.excitation import ExcitationRun
 from groundstation.flight.records import LogHealth
 from groundstation.flight.types import ExitReason
 from groundstation.flight.validation import expected_equilibrium
@@ -59,6 +61,30 @@ def flight_log_summary(h: LogHealth) -> dict[str, Any]:
     return {"ok": h.ok, "records_written": h.records_written, "records_dropped": h.records_dropped,
             "write_errors": h.write_errors, "records_not_written": h.records_not_written,
             "last_error": h.last_error, "free_mb": None if h.free_bytes is None else h.free_bytes / 1e6}
+
+
+def latency_summary(now: LatencyStatus, at_engage: tuple[float, LatencyStatus] | None,
+                    runs: Sequence[ExcitationRun], t0_s: float) -> dict[str, Any]:
+    """The report's ``video_latency``: the latency in use at the end and at the first engage,
+    "measured" or "configured only" (issue 13 §6), and the latency excitation's runs. Times are
+    relative to the start of the run (``t0_s``)."""
+
+    def one(s: LatencyStatus) -> dict[str, Any]:
+        e = s.estimate
+        return {"status": s.source, "latency_s": s.latency_s, "configured_s": s.configured_s,
+                "sigma_s": s.measured_sigma_s,
+                "t_measured_s": None if s.t_measured_s is None else round(s.t_measured_s - t0_s, 3),
+                "estimate_s": None if e is None or not np.isfinite(e.latency_s) else e.latency_s,
+                "correlation": None if e is None else e.correlation,
+                "excitation_rad_s": None if e is None else e.excitation_rad_s, "text": s.text()}
+
+    out = one(now)
+    out["at_engage"] = None if at_engage is None else {
+        "t_s": round(at_engage[0] - t0_s, 3), **one(at_engage[1])}
+    out["excitation_runs"] = [{"t_start_s": round(r.t_start_s - t0_s, 3),
+                               "duration_s": round(r.t_end_s - r.t_start_s, 3), "ended": r.ended}
+                              for r in runs]
+    return out
 
 
 def build_report(

@@ -99,6 +99,10 @@ def tick_records(rec: TickRecord) -> list[dict[str, Any]]:
         "kp": sp.kp, "kd": sp.kd, "omega_star": sp.omega_star, "v_star_mps": sp.v_star_mps,
         "engaged_at": rec.engaged_at_s, "yaw_hold": rec.yaw_hold_rad, "hover_throttle": rec.hover_throttle,
     }]
+    if rec.excitation_rad != 0.0:  # the latency excitation's angle (mode EXCITE)
+        out[0]["excite_rad"] = rec.excitation_rad
+    if not rec.flow_to_estimator:  # the excitation: the flow fed the latency estimate only
+        out[0]["flow_to_estimator"] = False
     f = rec.flow
     if f is not None:
         flow: dict[str, Any] = {"type": "flow", "t": t, "ok": f.usable, "t_capture": f.t_capture_s,

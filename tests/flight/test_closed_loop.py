@@ -56,6 +56,8 @@ def test_replay_reproduces_the_recorded_run_exactly(paper_experiment):
     from groundstation.logs.replay import replay
 
     _, rep, log = paper_experiment
+    # the plan's latency excitation (issue 13 §6) flew too: its commands and flags replay as well
+    assert rep["video_latency"]["excitation_runs"][0]["ended"] == "confident", rep["video_latency"]
     res = replay(log)
     assert res.commands > 500 and res.estimates > 500 and res.frames > 1000
     assert res.command_max_abs_diff == 0.0 and res.estimate_max_abs_diff == 0.0
