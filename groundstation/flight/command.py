@@ -34,6 +34,11 @@ from groundstation.ports import TruthSample
 
 Controller = TerrainFollowingController | LinearFlowRegulator | RangefinderPD
 
+EXCITE_HEIGHT_GAIN_PER_S = 1.0
+"""EXCITE: vertical speed target per metre off the starting height. Taking over from the vehicle's
+own hold with the parameter's hover throttle (8 % off in the simulator, until the in-flight
+estimate has learnt it) climbs 0.7 m on the velocity hold alone; this pulls it back"""
+
 
 @dataclass(frozen=True, slots=True, eq=False)
 class CommandInputs:
@@ -51,6 +56,9 @@ class CommandInputs:
     """ground contact suspected: the law's integrators stay where they are"""
     excitation_rad: float = 0.0
     """EXCITE: the latency excitation's angle now (on ``flight.excite_axis``)"""
+    height_m: float | None = None
+    """height above the arming point (positive up; None when unknown): EXCITE holds the height
+    it started at"""
 
 
 class Commander:
@@ -84,6 +92,8 @@ class Commander:
         self.hover = HoverEstimate(0.4)
         self.yaw_hold_rad: float | None = None
         self.active_mode = CommandMode.NONE
+        self._excite_h_ref_m: float | None = None
+        """EXCITE: the height it started at"""
         self._throttles: deque[tuple[float, float]] = deque(maxlen=16)
         """(t, throttle) of the recent targets, for the hover-throttle estimate"""
         self.hold_hover_learning = False
@@ -101,6 +111,8 @@ class Commander:
         fresh = mode is CommandMode.FOLLOW and self.active_mode is not CommandMode.FOLLOW
         if fresh:
             self.controller.reset()
+        if mode is not self.active_mode:
+            self._excite_h_ref_m = None
         self.active_mode = mode
         return fresh
 
@@ -158,9 +170,14 @@ class Commander:
             return self._hold(x.t_s, yaw, v, np.zeros(3))
         if x.mode is CommandMode.EXCITE:
             a = float(x.excitation_rad)
+            target = np.zeros(3)
+            if x.height_m is not None:
+                if self._excite_h_ref_m is None:
+                    self._excite_h_ref_m = float(x.height_m)
+                target[2] = EXCITE_HEIGHT_GAIN_PER_S * (float(x.height_m) - self._excite_h_ref_m)
             if self.cfg.flight.excite_axis is ExcitationAxis.YAW:
-                return self._hold(x.t_s, yaw + a, v, np.zeros(3))
-            return self._hold(x.t_s, yaw, v, np.zeros(3), roll_rad=a)
+                return self._hold(x.t_s, yaw + a, v, target)
+            return self._hold(x.t_s, yaw, v, target, roll_rad=a)
         if x.mode is CommandMode.CLIMB:
             target = sp.v_star_mps * self.course_ned + np.array([0.0, 0.0, -self.cfg.failsafe.climb_rate_mps])
             return self._hold(x.t_s, yaw, v, target)

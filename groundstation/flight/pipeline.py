@@ -132,7 +132,8 @@ class Pipeline:
         self.telemetry.engaged = mode is CommandMode.FOLLOW
         cmd = self.commander.command(
             CommandInputs(t_s, mode, estimate, self.vision.debiased(self.telemetry.v_filt), setpoints, truth,
-                          hold_integrators=self.contact_verdict.suspected, excitation_rad=excitation_rad)
+                          hold_integrators=self.contact_verdict.suspected, excitation_rad=excitation_rad,
+                          height_m=self.telemetry.height_above_start_m)
         )
         self._last_cmd = cmd
         return cmd

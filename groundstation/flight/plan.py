@@ -1,9 +1,10 @@
 """Scripted flights for repeatable tests (``--plan auto`` or a TOML plan): arm, take off, settle,
 engage, follow for a time or distance, land, disarm; any failsafe ends the plan (issue 6 §4).
 
-The settle in the hover runs the latency excitation (``flight.excite_before_engage``, on by
-default: RequestKind.EXCITE) and lasts until both ``flight.settle_s`` and the excitation are over,
-so that the online video-latency estimate is measured before engaging (issue 13 §6).
+After the settle in the hover (``flight.settle_s``, the vehicle's own hold after a GUIDED take-off:
+it ends the climb's overshoot), the latency excitation (``flight.excite_before_engage``, on by
+default: RequestKind.EXCITE) runs until it is over, so that the online video-latency estimate is
+measured before engaging (issue 13 §6).
 
 Take-off and engage wait for their readiness (:mod:`groundstation.flight.readiness`, the checks the
 supervisor refuses with) up to ``flight.ready_wait_s``; then the plan gives up with the reasons
@@ -28,6 +29,8 @@ class PlanStep(enum.Enum):
     """armed: waiting for the take-off readiness"""
     TAKING_OFF = "taking_off"
     SETTLING = "settling"
+    EXCITING = "exciting"
+    """settled: the latency excitation runs"""
     ENGAGE_READY = "engage_ready"
     """settled: waiting for the engage readiness"""
     FOLLOWING = "following"
@@ -158,11 +161,16 @@ class Plan:
         if s is PlanStep.TAKING_OFF:
             if state is FlightState.HOVER:
                 self._to(t, PlanStep.SETTLING)
-                if self.flight.excite_before_engage:
-                    return Request(RequestKind.EXCITE, source="plan")
             return None
         if s is PlanStep.SETTLING:
-            if t - self._t_step < self.flight.settle_s or exciting:
+            if t - self._t_step < self.flight.settle_s:
+                return None
+            if self.flight.excite_before_engage:
+                self._to(t, PlanStep.EXCITING)
+                return Request(RequestKind.EXCITE, source="plan")
+            s = PlanStep.EXCITING
+        if s is PlanStep.EXCITING:
+            if exciting:
                 return None
             self._to(t, PlanStep.ENGAGE_READY)
             self._t_wait = t

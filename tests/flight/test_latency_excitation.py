@@ -121,7 +121,7 @@ def test_roll_goes_through_the_one_tilt_limit():
 # --- closed loop, lockstep ---------------------------------------------------------------------
 
 
-def _fly_to_engage(extra: list[str], duration_s: float = 10.5):
+def _fly_to_engage(extra: list[str], duration_s: float = 12.5):
     """flat: true latency 150 ms, 80 ms configured; the flight stops soon after engaging."""
     cfg = load_scenario("flat", [f"sim.camera.latency_s={TRUE_LATENCY_S}",
                                  f"video.latency_s={CONFIGURED_S}", *extra])
