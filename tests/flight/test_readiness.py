@@ -192,7 +192,12 @@ def _plan_to(step: PlanStep, plan: Plan) -> float:
     assert plan.step(t, ARMED, 0, 0.0, takeoff_ready=ok_t).kind is RequestKind.TAKEOFF
     plan.step(t, HOVER, 0, 0.0)
     assert plan.step_name is PlanStep.SETTLING
-    return t + CFG.flight.settle_s + 0.1
+    t += CFG.flight.settle_s + 0.1
+    # settled: the latency excitation first (issue 13 §6), the engage readiness once it is over
+    req = plan.step(t, HOVER, 0, 0.0)
+    assert req is not None and req.kind is RequestKind.EXCITE and plan.step_name is PlanStep.EXCITING
+    assert plan.step(t, HOVER, 0, 0.0, exciting=True) is None and plan.step_name is PlanStep.EXCITING
+    return t
 
 
 def test_plan_waits_for_engage_readiness_then_engages():

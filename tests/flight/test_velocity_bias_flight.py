@@ -15,7 +15,8 @@ pytestmark = pytest.mark.slow
 
 BIASED = ["sim.sensors.velocity_scale_error=-0.1", "sim.sensors.velocity_bias_mps=0.0",
           "flight.follow_time_s=20", "flight.settle_s=1", "camera.width_px=160",
-          "camera.height_px=120"]
+          "camera.height_px=120", "flight.excite_before_engage=false"]
+"""(the figures below were measured without the latency excitation, which this is not about)"""
 
 
 def _fly(on: bool) -> dict:
