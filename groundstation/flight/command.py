@@ -24,6 +24,7 @@ from groundstation.core.control import (
     velocity_hold_thrust_vector,
 )
 from groundstation.core.estimator import TerrainEstimate
+from groundstation.core.excitation import ExcitationAxis
 from groundstation.core.frames import GRAVITY_MPS2, frame_from_normal_and_heading
 from groundstation.core.thrust import HoverEstimate, HoverEstimatorConfig, update_hover_estimate
 from groundstation.core.types import AttitudeCommand, ImuSample
@@ -32,6 +33,11 @@ from groundstation.flight.types import CommandMode
 from groundstation.ports import TruthSample
 
 Controller = TerrainFollowingController | LinearFlowRegulator | RangefinderPD
+
+EXCITE_HEIGHT_GAIN_PER_S = 1.0
+"""EXCITE: vertical speed target per metre off the starting height. Taking over from the vehicle's
+own hold with the parameter's hover throttle (8 % off in the simulator, until the in-flight
+estimate has learnt it) climbs 0.7 m on the velocity hold alone; this pulls it back"""
 
 
 @dataclass(frozen=True, slots=True, eq=False)
@@ -48,6 +54,11 @@ class CommandInputs:
     """simulation only: the rangefinder baseline and the KNOWN slope mode read it"""
     hold_integrators: bool = False
     """ground contact suspected: the law's integrators stay where they are"""
+    excitation_rad: float = 0.0
+    """EXCITE: the latency excitation's angle now (on ``flight.excite_axis``)"""
+    height_m: float | None = None
+    """height above the arming point (positive up; None when unknown): EXCITE holds the height
+    it started at"""
 
 
 class Commander:
@@ -81,6 +92,8 @@ class Commander:
         self.hover = HoverEstimate(0.4)
         self.yaw_hold_rad: float | None = None
         self.active_mode = CommandMode.NONE
+        self._excite_h_ref_m: float | None = None
+        """EXCITE: the height it started at"""
         self._throttles: deque[tuple[float, float]] = deque(maxlen=16)
         """(t, throttle) of the recent targets, for the hover-throttle estimate"""
         self.hold_hover_learning = False
@@ -110,6 +123,8 @@ class Commander:
                 self.flow_fwd_accel_mps2 = -GRAVITY_MPS2 * float(np.tan(tilt))
         if fresh:
             self.controller.reset()
+        if mode is not self.active_mode:
+            self._excite_h_ref_m = None
         self.active_mode = mode
         return fresh
 
@@ -167,6 +182,16 @@ class Commander:
             return self._hold(x.t_s, yaw, v, None)
         if x.mode is CommandMode.HOLD_LEVEL:
             return self._hold(x.t_s, yaw, v, np.zeros(3))
+        if x.mode is CommandMode.EXCITE:
+            a = float(x.excitation_rad)
+            target = np.zeros(3)
+            if x.height_m is not None:
+                if self._excite_h_ref_m is None:
+                    self._excite_h_ref_m = float(x.height_m)
+                target[2] = EXCITE_HEIGHT_GAIN_PER_S * (float(x.height_m) - self._excite_h_ref_m)
+            if self.cfg.flight.excite_axis is ExcitationAxis.YAW:
+                return self._hold(x.t_s, yaw + a, v, target)
+            return self._hold(x.t_s, yaw, v, target, roll_rad=a)
         if x.mode is CommandMode.CLIMB:
             target = sp.v_star_mps * self.course_ned + np.array([0.0, 0.0, -self.cfg.failsafe.climb_rate_mps])
             return self._hold(x.t_s, yaw, v, target)
@@ -210,14 +235,21 @@ class Commander:
         yaw: float,
         v: NDArray[np.float64] | None,
         v_target: NDArray[np.float64] | None,
+        roll_rad: float = 0.0,
     ) -> AttitudeCommand:
-        """Level hold (or a velocity target) through the same limits as the law."""
+        """Level hold (or a velocity target) through the same limits as the law. ``roll_rad``:
+        a roll about the held heading added to the hold (the latency excitation), as the sideways
+        part of the thrust vector that it takes: the tilt limit below bounds it like any tilt."""
         if v is None or v_target is None:
             u = np.array([0.0, 0.0, self.hover_thrust_n])
         else:
             u = velocity_hold_thrust_vector(
                 v, v_target, self.cfg.flight.hold_k_vel_per_s, self.mass_kg, self.hover_thrust_n
             )
+        if roll_rad != 0.0:
+            # body z (FRD) rolled by φ about the heading leans against body y: u_h -= tan φ u_z y_h
+            y_h = np.array([-np.sin(yaw), np.cos(yaw), 0.0])
+            u = u - np.tan(roll_rad) * float(u[2]) * y_h
         u, active = limit_thrust_vector(u, self.limits)
         q, T = attitude_from_thrust_vector(u, yaw)
         return self._sent(AttitudeCommand(t_s=t_s, q_ned_frd=q, thrust_n=T, saturated=active))

@@ -100,9 +100,10 @@ class Pipeline:
         elif isinstance(s, LandedStateSample):
             tel.on_landed(s)
 
-    def on_frame(self, frame: VideoFrame) -> FlowResult:
+    def on_frame(self, frame: VideoFrame, to_estimator: bool = True) -> FlowResult:
+        """``to_estimator=False``: for the latency estimate only (VisionChain.add_frame)."""
         v = self.telemetry.velocity_ned if self.velocity_fresh(frame.t_recv_s) else None
-        return self.vision.add_frame(frame, self.vision.debiased(v))
+        return self.vision.add_frame(frame, self.vision.debiased(v), to_estimator)
 
     def velocity_fresh(self, t_s: float) -> bool:
         """A velocity sample arrived within ``failsafe.velocity_lost_s`` (a lost source's last
@@ -126,15 +127,19 @@ class Pipeline:
         setpoints: Setpoints,
         estimate: TerrainEstimate | None,
         truth: TruthSample | None = None,
+        *,
+        excitation_rad: float = 0.0,
     ) -> AttitudeCommand | None:
-        """The target for ``t_s`` in ``mode``; None when there is nothing to command."""
+        """The target for ``t_s`` in ``mode``; None when there is nothing to command.
+        ``excitation_rad``: the latency excitation's angle (mode EXCITE)."""
         if mode is not self.commander.active_mode and self.commander.enter(mode):
             self.telemetry.distance_since_engage_m = 0.0
         self.telemetry.engaged = mode.following
         v = self.telemetry.v_filt if self.velocity_fresh(t_s) else None
         cmd = self.commander.command(
             CommandInputs(t_s, mode, estimate, self.vision.debiased(v), setpoints, truth,
-                          hold_integrators=self.contact_verdict.suspected)
+                          hold_integrators=self.contact_verdict.suspected, excitation_rad=excitation_rad,
+                          height_m=self.telemetry.height_above_start_m)
         )
         self._last_cmd = cmd
         return cmd

@@ -26,6 +26,8 @@ class CommandMode(enum.Enum):
     FOLLOW_FLOW = "follow_flow"
     """law (11) on flow alone: a constant forward tilt, the lateral drift on the lateral flow (no
     velocity: control.speed_source = none, or the velocity source lost while following)"""
+    EXCITE = "excite"
+    """the level hold with the latency excitation's oscillation added (core/excitation.py)"""
 
     @property
     def following(self) -> bool:
@@ -80,6 +82,9 @@ class Observations:
     """the estimator's own validity flag of the estimate (clearance_m is its d either way)"""
     velocity_age_s: float = 0.0
     """since the last velocity sample arrived"""
+    latency_measured_at_s: float | None = None
+    """when the video latency in use was measured (a confident online estimate); None while the
+    configured latency is in use"""
 
 
 @dataclass(frozen=True)

@@ -12,7 +12,8 @@ from groundstation.flight.preflight import velocity_source_check
 
 pytestmark = pytest.mark.slow
 
-SHORT = ["flight.follow_time_s=10", "flight.settle_s=1", "camera.width_px=160", "camera.height_px=120"]
+SHORT = ["flight.follow_time_s=10", "flight.settle_s=1", "camera.width_px=160", "camera.height_px=120",
+         "flight.excite_before_engage=false"]  # the fault times below are from this timeline
 
 
 def _fly(scenario: str, *sets: str) -> dict:
