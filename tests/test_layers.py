@@ -18,9 +18,10 @@ PORTS = "groundstation.ports"
 FLIGHT = "groundstation.flight"
 LOGS = "groundstation.logs"
 CLI = "groundstation.cli"
+CAMPAIGN = "groundstation.campaign"
 DRIVERS = "drivers"
 WEB = "web"
-PACKAGES = (CORE, CONFIG, PORTS, FLIGHT, LOGS, CLI, DRIVERS, WEB)
+PACKAGES = (CORE, CONFIG, PORTS, FLIGHT, LOGS, CAMPAIGN, CLI, DRIVERS, WEB)
 
 #: package -> the packages of ours it may import (besides itself)
 ALLOWED = {
@@ -31,7 +32,9 @@ ALLOWED = {
     FLIGHT: {CORE, CONFIG, PORTS},
     LOGS: {CORE, CONFIG, PORTS, FLIGHT},
     WEB: {CORE, CONFIG, PORTS, FLIGHT},
-    CLI: {CORE, CONFIG, PORTS, FLIGHT, LOGS, DRIVERS, WEB},
+    # campaigns expand configurations and tabulate reports; the flight function comes from the CLI
+    CAMPAIGN: {CORE, CONFIG},
+    CLI: {CORE, CONFIG, PORTS, FLIGHT, LOGS, CAMPAIGN, DRIVERS, WEB},
 }
 FORBIDDEN_IN_CORE = {
     "socket",
@@ -104,6 +107,12 @@ def test_the_rule_catches_a_violation(tmp_path):
     bad.write_text("def f():\n    from drivers.sim.terrain import Terrain\n    return Terrain\n")
     assert "drivers.sim.terrain" in _imports(bad)
     assert _package_of("drivers.sim.terrain") not in ALLOWED[FLIGHT]
+
+
+def test_campaign_may_not_fly():
+    """The campaign package runs flights only through the function the CLI hands it."""
+    assert not ALLOWED[CAMPAIGN] & {DRIVERS, WEB, CLI, FLIGHT}
+    assert CAMPAIGN in ALLOWED[CLI]
 
 
 def test_core_is_pure():

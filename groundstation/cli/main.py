@@ -27,6 +27,8 @@ COMMANDS: dict[str, str] = {
     "calibrate-camera": "groundstation.cli.calibrate",
     "sitl": "groundstation.cli.sitl",
     "keygen": "groundstation.cli.keygen",
+    "campaign": "groundstation.cli.campaign",
+    "campaign-plot": "groundstation.cli.campaign_plot",
 }
 
 
