@@ -124,5 +124,6 @@ def test_the_same_command_on_a_separately_started_scheduler_and_worker(tmp_path,
             except subprocess.TimeoutExpired:
                 p.kill()
                 p.wait()
-    with socket.socket() as s:  # the scheduler's port is free again
-        s.bind(("127.0.0.1", port))
+    for p_ in (port, wport):  # the scheduler and the worker are gone: nothing listens any more
+        with socket.socket() as s:
+            assert s.connect_ex(("127.0.0.1", p_)) != 0
