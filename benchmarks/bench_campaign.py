@@ -6,7 +6,8 @@ Run: .venv/bin/python benchmarks/bench_campaign.py [--runs N] [--follow S]
 The same N short lockstep flights (paper-experiment, 160x120 camera, S s of following, seeds 1..N)
 are flown (a) one after the other by calling the flight function in this process, (b) on a
 LocalCluster of one worker process, (c) on one of two. Runs per minute count from the first
-submission to the last row written (the cluster's start-up is printed apart). The engine's overhead
+submission to the last row written (the cluster's start-up and the workers' import of the flight
+code are printed apart; this script imports it before timing (a) as well). The engine's overhead
 per run is (b)'s wall time per run against (a)'s. Medians of the per-run wall times are printed. The
 machine's load average is printed too: on a shared machine the figures move with it.
 """
@@ -23,7 +24,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from groundstation.campaign import ResultStore, expand, parse_spec, run_campaign  # noqa: E402
+from groundstation.campaign import ResultStore, expand, parse_spec, run_campaign, warm_up  # noqa: E402
 from groundstation.cli.campaign_flight import fly_lockstep  # noqa: E402
 
 
@@ -42,6 +43,7 @@ def _on_cluster(points, workers: int) -> tuple[float, float, list[float]]:
     t0 = time.perf_counter()
     cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None)
     client = Client(cluster)
+    warm_up(client, fly_lockstep)  # the workers import the flight code, as the direct case did
     startup = time.perf_counter() - t0
     try:
         with tempfile.TemporaryDirectory() as d:

@@ -2,7 +2,7 @@
 run on a Dask cluster, one Parquet row per run. Imports the core and the configuration only: the
 flight function is given by the CLI (groundstation/cli/campaign.py)."""
 
-from groundstation.campaign.engine import CampaignSummary, execute, pending_points, run_campaign
+from groundstation.campaign.engine import CampaignSummary, execute, pending_points, run_campaign, warm_up
 from groundstation.campaign.outcome import Outcome, bounds_28, classify, disagreements, region_at
 from groundstation.campaign.results import ResultStore, make_row, read_results
 from groundstation.campaign.spec import (
@@ -35,4 +35,5 @@ __all__ = [
     "read_results",
     "region_at",
     "run_campaign",
+    "warm_up",
 ]

@@ -10,6 +10,7 @@ campaign goes on.
 
 from __future__ import annotations
 
+import importlib
 import logging
 import time
 import traceback
@@ -60,6 +61,18 @@ def execute(fly: FlyFn, cfg: Config, timeout_s: float) -> dict[str, Any]:
         log.warning("run failed on %s: %s", worker, exc)
         return {"report": None, "wall_s": time.perf_counter() - t0,
                 "error": f"{type(exc).__name__}: {exc}\n{tb}", "worker": worker}
+
+
+def _import(module: str) -> None:
+    importlib.import_module(module)
+
+
+def warm_up(client: Client, fly: FlyFn) -> float:
+    """Import the flight function's module on every worker now (seconds taken), so that the first
+    run of each worker does not pay for it in its wall time."""
+    t0 = time.perf_counter()
+    client.run(_import, fly.__module__)
+    return time.perf_counter() - t0
 
 
 def pending_points(points: Sequence[RunPoint], store: ResultStore, resume: bool) -> list[RunPoint]:

@@ -75,7 +75,7 @@ def outcome_map(rows: Sequence[Mapping[str, Any]], out: Path, *, x: str = "kd_ov
     if not rows:
         raise ValueError(f"no row has both {x!r} and {y!r}")
     xs = [float(r[x]) for r in rows]
-    log_x = min(xs) > 0 and max(xs) / min(xs) > 20
+    log_x = min(xs) > 0 and (x in RATIO_COLUMNS or max(xs) / min(xs) > 20)
     pos = _spread(rows, x, y, log_x)
     fig, (ax, ax2) = plt.subplots(1, 2, figsize=(13, 5.5), sharey=True)
     for outcome, colour in COLOURS.items():
@@ -101,13 +101,17 @@ def outcome_map(rows: Sequence[Mapping[str, Any]], out: Path, *, x: str = "kd_ov
     for a in (ax, ax2):
         if log_x:
             a.set_xscale("log")
-        a.set_xlim(min(xs) / 1.6 if log_x else None, max(xs) * 1.6 if log_x else None)
+        if log_x:
+            a.set_xlim(min(xs) / 1.6, max(xs) * 1.6)
+        else:
+            pad = 0.05 * (max(xs) - min(xs)) or 1.0
+            a.set_xlim(min(xs) - pad, max(xs) + pad)
         a.set_xlabel(LABELS.get(x, x))
         a.grid(True, alpha=0.3)
     ax.set_ylabel(LABELS.get(y, y))
     ax.set_title("outcome of each run")
     ax2.set_title("steady error of the settled runs")
-    ax.legend(fontsize=7, loc="best")
+    ax.legend(fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.12), ncol=3)
     if title:
         fig.suptitle(title)
     fig.tight_layout()

@@ -21,6 +21,7 @@ from groundstation.campaign import (
     load_spec,
     pending_points,
     run_campaign,
+    warm_up,
 )
 from groundstation.cli.campaign_flight import fly_lockstep
 from groundstation.cli.exits import ExitCode
@@ -100,6 +101,7 @@ def run(args: argparse.Namespace) -> int:
             client, cluster = make_client(args.scheduler, args.workers)
             where = args.scheduler or f"LocalCluster, {len(client.scheduler_info()['workers'])} workers"
             print(f"cluster: {where}", flush=True)
+            warm_up(client, fly_lockstep)
             bar = _Bar(len(points), skipped, enabled=not args.no_progress)
             summary = run_campaign(client, fly_lockstep, todo, store, campaign=spec.name,
                                    timeout_s=timeout_s, skipped=skipped, progress=bar)

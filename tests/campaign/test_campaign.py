@@ -19,7 +19,8 @@ from groundstation.cli.campaign_flight import RunTimeout, fly_lockstep
 from groundstation.cli.main import main
 from groundstation.config import load_scenario
 
-pytestmark = pytest.mark.slow
+# about 50 s for the file on two idle cores; the limit leaves room for a machine loaded many times over
+pytestmark = [pytest.mark.slow, pytest.mark.timeout(900)]
 
 ROOT = Path(__file__).resolve().parents[2]
 SHORT = ('set = ["flight.follow_time_s=3", "flight.settle_s=0.5", "camera.width_px=160", '
