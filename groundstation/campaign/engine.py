@@ -114,10 +114,13 @@ def run_campaign(
                 point = futures[fut]
                 if fut.status == "finished":
                     res = fut.result()
-                else:  # the worker died (KilledWorker), or the task was lost
-                    exc = fut.exception()
-                    res = {"report": None, "wall_s": float("nan"), "worker": "",
-                           "error": f"{type(exc).__name__}: {exc}"}
+                else:  # the worker died (KilledWorker), the task was lost or cancelled
+                    try:
+                        exc = fut.exception()
+                        text = f"{type(exc).__name__}: {exc}"
+                    except Exception as why:  # e.g. CancelledError
+                        text = f"{type(why).__name__}: task {fut.status}"
+                    res = {"report": None, "wall_s": float("nan"), "worker": "", "error": text}
                 row = make_row(point, campaign, res["report"], wall_s=res["wall_s"], error=res["error"],
                                worker=res["worker"])
                 store.write(row)

@@ -65,14 +65,17 @@ def make_client(scheduler: str | None, workers: int | None) -> tuple[Any, Any]:
 
     if scheduler:
         return Client(scheduler, timeout="20s"), None
-    n = workers or os.cpu_count() or 1
-    if n < 1:
+    if workers is not None and workers < 1:
         raise SystemExit("--workers: at least 1")
+    n = workers or os.cpu_count() or 1
     cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=None)
     return Client(cluster), cluster
 
 
 def run(args: argparse.Namespace) -> int:
+    if args.workers is not None and args.workers < 1:
+        print("--workers: at least 1", file=sys.stderr)
+        return ExitCode.USAGE
     spec = load_spec(args.spec, args.overrides)
     points = expand(spec)  # every configuration validated before anything runs
     timeout_s = args.timeout if args.timeout is not None else spec.timeout_s

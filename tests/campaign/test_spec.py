@@ -66,6 +66,9 @@ def test_a_bad_set_is_refused_as_set_refuses_it(tmp_path, capsys):
     spec = _spec(tmp_path, '[[axis]]\nkey = "sim.seed"\nvalues = [1]\n')
     assert main(["campaign", str(spec), "--out", str(tmp_path / "o"), "--set", "control.nope=1"]) == 2
     assert "--set 'control.nope=1': unknown key 'control.nope'" in capsys.readouterr().err
+    assert main(["campaign", str(spec), "--out", str(tmp_path / "o"), "--workers", "0"]) == 2
+    assert "--workers: at least 1" in capsys.readouterr().err
+    assert not (tmp_path / "o").exists()
     with pytest.raises(ConfigError, match="unknown key 'axes'"):
         parse_spec({"scenario": "flat", "axes": []})
 
