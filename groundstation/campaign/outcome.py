@@ -3,7 +3,9 @@
 Outcomes, in the order they are decided:
 
 - ``error``: the run raised or timed out (``error`` is not empty);
-- ``collision``: the vehicle touched the terrain in flight;
+- ``collision``: the vehicle hit the terrain before its landing began (a touch-down that tips over
+  on a steep ramp during the landing is not the loop's doing: ``collision_phase`` = ``landing``
+  says so, and the run is judged by what came before);
 - ``failsafe``: a failsafe acted (not only an alarm was raised), or the plan ended other than
   ``completed``;
 - ``oscillating``: the plan completed, but the clearance never stayed inside the ±10 % tube around
@@ -38,9 +40,11 @@ def classify(row: Mapping[str, Any]) -> str:
     """The :class:`Outcome` value of a result row (see the module docstring)."""
     if row.get("error"):
         return Outcome.ERROR.value
-    if row.get("collided") or row.get("exit_reason") == "collision":
+    collided = bool(row.get("collided")) or row.get("exit_reason") == "collision"
+    on_landing = collided and row.get("collision_phase") == "landing"
+    if collided and not on_landing:
         return Outcome.COLLISION.value
-    if row.get("exit_reason") != "completed":
+    if row.get("exit_reason") != "completed" and not (on_landing and row.get("exit_reason") == "collision"):
         return Outcome.FAILSAFE.value
     kinds = [k for k in str(row.get("failsafe_kinds") or "").split(",") if k]
     if any(not k.endswith("->alarm") for k in kinds):

@@ -67,6 +67,7 @@ RUN_FIELDS: dict[str, pa.DataType] = {
     "outcome": pa.string(),
     "failsafes": pa.int64(),
     "failsafe_kinds": pa.string(),
+    "collision_phase": pa.string(),
     "wall_s": pa.float64(),
     "error": pa.string(),
     "worker": pa.string(),
@@ -92,6 +93,19 @@ def config_figures(cfg: Config) -> dict[str, Any]:
     }
 
 
+def collision_phase(report: Mapping[str, Any]) -> str:
+    """The flight state (``following``, ``landing``, ...) the vehicle was in when it hit the
+    terrain; empty without a collision."""
+    hit = report.get("collision")
+    if not isinstance(hit, Mapping) or hit.get("t_s") is None:
+        return ""
+    state = ""
+    for tr in report.get("transitions") or []:
+        if float(tr["t_s"]) <= float(hit["t_s"]):
+            state = str(tr["to"]).lower()
+    return state
+
+
 def make_row(point: RunPoint, campaign: str, report: Mapping[str, Any] | None, *, wall_s: float,
              error: str = "", worker: str = "") -> dict[str, Any]:
     """A result row: the run's parameters and, from its report, the figures (None when it failed)."""
@@ -106,6 +120,7 @@ def make_row(point: RunPoint, campaign: str, report: Mapping[str, Any] | None, *
         **{k: rep.get(k) for k in REPORT_FIELDS},
         "failsafes": len(rep.get("failsafes") or []) if report is not None else None,
         "failsafe_kinds": ",".join(f"{f['kind']}->{f['action']}" for f in rep.get("failsafes") or []),
+        "collision_phase": collision_phase(rep),
         "wall_s": float(wall_s),
         "error": error,
         "worker": worker,
@@ -114,6 +129,19 @@ def make_row(point: RunPoint, campaign: str, report: Mapping[str, Any] | None, *
     }
     row["outcome"] = classify(row)
     return row
+
+
+def reclassify(rows: Iterable[dict[str, Any]]) -> list[dict[str, Any]]:
+    """The rows with their outcome decided again by the current rules (from the stored figures and
+    report; rows written before ``collision_phase`` existed get it from their report)."""
+    out = []
+    for r in rows:
+        r = dict(r)
+        if r.get("collision_phase") is None and r.get("report_json"):
+            r["collision_phase"] = collision_phase(json.loads(r["report_json"]))
+        r["outcome"] = classify(r)
+        out.append(r)
+    return out
 
 
 def _schema(row: Mapping[str, Any]) -> pa.Schema:

@@ -10,6 +10,7 @@ from pathlib import Path
 
 from groundstation.campaign import disagreements, read_results
 from groundstation.campaign.plot import outcome_map
+from groundstation.campaign.results import reclassify
 from groundstation.cli.exits import ExitCode
 
 
@@ -33,7 +34,7 @@ def run(args: argparse.Namespace) -> int:
         if col not in table.column_names:
             print(f"no column {col!r} (columns: {', '.join(table.column_names)})", file=sys.stderr)
             return ExitCode.USAGE
-    rows = table.to_pylist()
+    rows = reclassify(table.to_pylist())
     safe = lambda s: s.replace("/", "_over_").replace(".", "_")  # noqa: E731
     out = args.out or args.dir / f"map-{safe(args.x)}-{safe(args.y)}.png"
     name = rows[0].get("campaign") or args.dir.name

@@ -101,6 +101,13 @@ def test_outcomes_from_report_figures():
     assert row(_report(failsafes=[fs | {"action": "alarm"}]))["outcome"] == "completed"
     assert row(None, "RunTimeout: timed out")["outcome"] == "error"
     assert classify({"exit_reason": "not_ready"}) == "failsafe"
+    # tipping over on a steep ramp while landing after a settled follow is not the loop's collision
+    hit = {"collision": {"t_s": 33.5, "reason": "rotor arm hit the terrain"},
+           "transitions": [{"t_s": 6.8, "to": "FOLLOWING"}, {"t_s": 31.9, "to": "LANDING"}]}
+    landed = row(_report(exit_reason="collision", collided=True) | hit)
+    assert landed["collision_phase"] == "landing" and landed["outcome"] == "completed"
+    hit["collision"]["t_s"] = 20.0
+    assert row(_report(exit_reason="collision", collided=True) | hit)["outcome"] == "collision"
 
 
 def test_the_map_and_the_disagreements_from_a_stored_result(tmp_path, capsys):
