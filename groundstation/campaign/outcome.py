@@ -22,7 +22,7 @@ from __future__ import annotations
 
 import enum
 import math
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from typing import Any
 
 from groundstation.core.theory import GainRegion, gain_region
@@ -71,7 +71,7 @@ def theory_stable(row: Mapping[str, Any]) -> bool:
     return region_at(float(row["theta0_deg"]), float(row["slope_deg"])).contains(float(row["kd_over_kp"]))
 
 
-def disagreements(rows: list[Mapping[str, Any]]) -> list[dict[str, Any]]:
+def disagreements(rows: Sequence[Mapping[str, Any]]) -> list[dict[str, Any]]:
     """Runs (not errors) where the simulation and region (23) disagree: stable in theory but not
     ``completed``, or outside (23) but ``completed``."""
     out = []
