@@ -234,6 +234,11 @@ class LinkHealth:
     127.0.0.1:5760"); sticky for the session: not empty = pre-flight FAIL"""
     spoofed: int = 0
     """messages carrying the vehicle's ids from another source address (refused)"""
+    packets_seen: int = 0
+    """frames from the vehicle counted by their sequence numbers (MAVLink ``seq``)"""
+    packets_lost: int | None = None
+    """frames missing in the vehicle's sequence numbers since connecting (lost on the way or
+    corrupted); None: the driver cannot tell (no sequence numbers, e.g. through MAVSDK)"""
 
 
 class VehicleCommands(Protocol):

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import logging
 import threading
+import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from html import escape
@@ -21,12 +22,17 @@ import viser
 
 from groundstation.flight.requests import Request, RequestKind, RequestResult
 from groundstation.flight.snapshot import AppSnapshot
-from groundstation.flight.validation import check_gains, check_setpoints, region_for
+from web import edits
 from web.access import AccessControl, Handover
-from web.panels import AMBER, GREEN, GREY, RED, badge
-from web.readiness import FlightButtonsView, controls_view
+from web.buttons import Access, buttons_view, reasons_html
+from web.messages import INFO, WARNING, Entry, MessageLog, TabMessages
+from web.panels import AMBER, GREEN, GREY, RED, badge, rel_time
+from web.readiness import ButtonView
 
 log = logging.getLogger(__name__)
+
+FLIGHT = ("abort", "take", "arm", "disarm", "takeoff", "engage", "disengage")
+TUNING = ("apply_sp", "apply_gains")
 
 
 @dataclass(frozen=True)
@@ -38,6 +44,8 @@ class Containers:
     access: Any
     flight: Any
     tuning: Any
+    messages: Any
+    """the message log's folder: the tab's unread count goes there"""
 
 
 def _num(handle: Any) -> float:
@@ -58,12 +66,14 @@ class TabControls:
         access: AccessControl,
         where: Containers,
         on_handover: Callable[[Handover], None],
+        log: MessageLog,
     ) -> None:
         self.client = client
         self.cid = client.client_id
         self.app = app
         self.access = access
         self.on_handover = on_handover
+        self.log = log
         self.cfg = app.cfg
         self._lock = threading.Lock()
         self.results: list[tuple[str, RequestResult]] = []
@@ -76,11 +86,12 @@ class TabControls:
         )
 
         with where.safety:
+            # shown while this tab has lost control to another one (not only a toast)
+            self.banner = gui.add_html("", order=0.5, visible=False)
             self.abort = gui.add_button(
                 "ABORT → LAND",
                 color="red",
                 icon=viser.Icon.ALERT_TRIANGLE,
-                hint="one click, no confirmation: the vehicle lands (any unlocked tab)",
                 order=1.0,
             )
         self._on(self.abort, lambda: self._send(RequestKind.ABORT, abort=True))
@@ -108,25 +119,19 @@ class TabControls:
             self.height = gui.add_number(
                 "Take-off height (m)", float(self.cfg.flight.takeoff_height_m), step=0.1, order=22.0
             )
-            view = controls_view(snap)
-            self.takeoff = gui.add_button(
-                "Take off", order=23.0, disabled=view.takeoff.disabled, hint=view.takeoff.hint
-            )
+            self.takeoff = gui.add_button("Take off", order=23.0, disabled=True)
             self._on(
                 self.takeoff,
                 lambda: self._send(RequestKind.TAKEOFF, {"height_m": _num(self.height)}),
             )
-            self.engage = gui.add_button(
-                "Engage", color="green", order=24.0, disabled=view.engage.disabled,
-                hint=view.engage.hint,
-            )
-            self._view: FlightButtonsView = view
+            self.engage = gui.add_button("Engage", color="green", order=24.0, disabled=True)
             self._on(
                 self.engage,
                 lambda: self._send(RequestKind.ENGAGE, override=bool(self.override.value)),
             )
-            self.disengage = gui.add_button("Disengage", order=25.0, hint="hold level (hover)")
+            self.disengage = gui.add_button("Disengage", order=25.0)
             self._on(self.disengage, lambda: self._send(RequestKind.DISENGAGE))
+            self.why = gui.add_html("", order=25.9)  # why the disabled buttons are
             self.result = gui.add_html("", order=26.0)
 
         with where.tuning:
@@ -151,6 +156,7 @@ class TabControls:
                 hint="accept gains outside region (23) (override)",
             )
             self.apply_gains = gui.add_button("Apply gains", order=38.0)
+            self.why_tuning = gui.add_html("", order=38.5)
             self._on(
                 self.apply_gains,
                 lambda: self._send(
@@ -159,6 +165,14 @@ class TabControls:
                     override=bool(self.override.value),
                 ),
             )
+        with where.messages:
+            self.messages = TabMessages(gui, log, order=1.0)
+        self._buttons = {
+            "arm": self.arm, "disarm": self.disarm, "takeoff": self.takeoff, "engage": self.engage,
+            "disengage": self.disengage, "apply_sp": self.apply_sp, "apply_gains": self.apply_gains,
+            "abort": self.abort, "take": self.take,
+        }
+        self._views: dict[str, ButtonView] = {}
         for h in (self.kp, self.kd, self.override):
             self._on(h, self._update_region, update=True)
         self._on(self.override, lambda: self.refresh_buttons(self.app.snapshot()), update=True)
@@ -182,17 +196,37 @@ class TabControls:
     # --- readiness ----------------------------------------------------------------------------
 
     def refresh_buttons(self, s: AppSnapshot | None) -> None:
-        """Take off and Engage disabled, with the reason as their hint, until their readiness
-        passes (:func:`web.readiness.controls_view`); only what changed is sent."""
-        view = controls_view(s, bool(self.override.value))
+        """Every control disabled, with the reason as its hint, while it cannot apply: the tab's
+        access, the state, the readiness (:func:`web.buttons.buttons_view`); only what changed is
+        sent."""
+        a = self.access
+        level = (Access.WATCH if not a.unlocked(self.cid)
+                 else Access.CONTROL if a.controller == self.cid else Access.UNLOCKED)
+        views = buttons_view(s, level, a.controller, bool(self.override.value))
         with self._lock:
-            old, self._view = self._view, view
-        for handle, new, was in ((self.takeoff, view.takeoff, old.takeoff),
-                                 (self.engage, view.engage, old.engage)):
-            if new.disabled != was.disabled:
+            old, self._views = self._views, views
+        for name, new in views.items():
+            handle, was = self._buttons[name], old.get(name)
+            if was is None or new.disabled != was.disabled:
                 handle.disabled = new.disabled
-            if new.hint != was.hint:
+            if was is None or new.hint != was.hint:
                 handle.hint = new.hint
+        if views != old:
+            self.why.content = reasons_html(views, FLIGHT, "why-disabled")
+            self.why_tuning.content = reasons_html(views, TUNING, "why-disabled-tuning")
+        self.messages.refresh()
+
+    def handover_seen(self, h: Handover) -> None:
+        """The banner: shown when another tab took control from this one, until it is back."""
+        if h.old == self.cid and h.new not in (None, self.cid):
+            self.banner.content = (
+                f"<div data-testid='lost-control' style='background:{RED};color:white;"
+                f"border-radius:4px;padding:4px 8px;font-weight:600'>CONTROL LOST at "
+                f"{time.strftime('%H:%M:%S')}: {escape(h.reason)}. This tab no longer sends "
+                "controls (Abort still works); press 'Take control' to take it back.</div>")
+            self.banner.visible = True
+        elif h.new == self.cid:
+            self.banner.visible = False
 
     # --- access -----------------------------------------------------------------------------------
 
@@ -217,6 +251,7 @@ class TabControls:
             locked = not a.unlocked(self.cid)
             self.unlock.visible = locked
             self.token.visible = locked
+        self.refresh_buttons(self.app.snapshot())
 
     def _unlock(self) -> None:
         assert self.token is not None
@@ -270,6 +305,10 @@ class TabControls:
             del self.results[:-20]
         colour = GREEN if res.accepted else RED
         word = "accepted" if res.accepted else "refused"
+        s = self.app.snapshot()
+        self.log.add(Entry(rel_time(s.t_s, s) if s is not None else time.strftime("%H:%M:%S"),
+                           INFO if res.accepted else WARNING, f"tab #{self.cid}",
+                           f"{what} {word}: {res.reason}"))
         self.result.content = (
             f"<div data-testid='result'>{badge(word, colour)} <b>{escape(what)}</b>: "
             f"{escape(res.reason)}</div>"
@@ -337,34 +376,8 @@ class TabControls:
     # --- live checks of the edits ---------------------------------------------------------------
 
     def _update_region(self) -> None:
-        """Region (23) for the edited kP, kD, with the same check the flight application applies."""
-        c, w = self.cfg.control, self.cfg.window
-        kp, kd = _num(self.kp), _num(self.kd)
-        reg = region_for(c, w)
-        bounds = (
-            f"{reg.lower:.4g} &lt; kD/kP &lt; {reg.upper:.4g} "
-            f"(slope uncertainty {c.slope_uncertainty_deg:g}°)"
-        )
-        invalid = check_gains(kp, kd, c, w, override=True)  # ranges only
-        why = None if invalid else reg.reason(kd / kp)
-        if invalid:
-            text = f"{badge('invalid', RED, 'region')} {escape(invalid)}"
-        elif why is None:
-            text = f"{badge('region (23) satisfied', GREEN, 'region')} kD/kP = {kd / kp:.4g}"
-        else:
-            override = bool(self.override.value) or c.allow_outside_region
-            note = " — will be accepted: expert override" if override else ""
-            text = f"{badge('region (23) violated', RED, 'region')} {escape(why)}{note}"
-        self.region.content = (
-            f"<div style='font-size:0.85em'>{text}<br><small>{bounds}</small></div>"
-        )
+        override = bool(self.override.value) or self.cfg.control.allow_outside_region
+        self.region.content = edits.region_html(self.cfg, _num(self.kp), _num(self.kd), override)
 
     def _update_setpoints(self) -> None:
-        w, v = _num(self.omega), _num(self.vstar)
-        why = check_setpoints(w, v)
-        if why is None:
-            self.sp_check.content = (
-                f"<div style='font-size:0.85em'>d* = v*/ω* = {v / w:.2f} m</div>"
-            )
-        else:
-            self.sp_check.content = f"<div style='font-size:0.85em;color:{RED}'>{escape(why)}</div>"
+        self.sp_check.content = edits.setpoints_html(_num(self.omega), _num(self.vstar))

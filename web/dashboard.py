@@ -10,7 +10,6 @@ comparisons, one small uplot data update per plot and, at ``web.image_rate_hz``,
 from __future__ import annotations
 
 import logging
-import math
 import os
 import secrets
 import socket
@@ -25,11 +24,12 @@ import viser
 
 from groundstation.config.web import WebConfig
 from groundstation.flight.snapshot import AppSnapshot
-from web import camera, panels, readiness
+from web import camera, glance, panels, readiness
 from web._viser_infra import client_handshake, start_guarded_server
 from web.access import AccessControl, Handover, Token, check_bind, resolve_token
 from web.controls import Containers, TabControls
-from web.origin import GateStats, OriginPolicy, make_gate, own_names
+from web.messages import NOTICE, Entry, MessageLog
+from web.origin import GateStats, OriginPolicy, has_cookie, make_gate, own_names
 from web.plots import LivePlots
 from web.scene import Scene
 
@@ -89,7 +89,8 @@ class Dashboard:
         self.tabs: dict[int, TabControls] = {}
         self._tabs_lock = threading.Lock()
         self._stop = threading.Event()
-        self._failsafe_mark: float | None = None
+        self.log = MessageLog()
+        self.link_quality = glance.LinkQuality()
         self.origin = OriginPolicy(own_names(host), extra_origins=web_cfg.allowed_origins)
         self.gate_stats = GateStats()
         self._session = secrets.token_urlsafe(32)
@@ -176,11 +177,14 @@ class Dashboard:
         with safety_tab:
             self.glance = _Text(gui.add_html("", order=2.0))
         self.safety.float(x=15, y=-15, width=330)
-        self.where = Containers(safety_tab, access, flight, tuning)
         with gui.add_folder("Estimator", order=6.0):
             self.estimator = _Text(gui.add_html(""))
-        with gui.add_folder("Pre-arm, failsafes, messages", order=7.0):
+        with gui.add_folder("Pre-arm, failsafes", order=7.0):
             self.alerts = _Text(gui.add_html(""))
+        messages = gui.add_folder("Messages", order=8.0)
+        with messages:  # per tab: the unread count (order 1), then the shared log
+            self.messages = _Text(gui.add_html(self.log.html(), order=2.0))
+        self.where = Containers(safety_tab, access, flight, tuning, messages)
         self.panel = panel = gui.add_panel()
         self._live = panel.add_tab("Live", viser.Icon.CAMERA)
         with self._live:
@@ -219,10 +223,10 @@ class Dashboard:
 
     def _on_connect(self, client: viser.ClientHandle) -> None:
         hs = client_handshake(self.server, client.client_id)
-        signed_in = _has_cookie(hs.headers.get("cookie", ""), self._cookie, self._session)
+        signed_in = has_cookie(hs.headers.get("cookie", ""), self._cookie, self._session)
         h = self.access.connect(client.client_id, hs.remote_ip, authenticated=signed_in)
         try:
-            tab = TabControls(client, self.app, self.access, self.where, self._announce)
+            tab = TabControls(client, self.app, self.access, self.where, self._announce, self.log)
         except Exception:
             log.exception("could not build the controls of tab #%d", client.client_id)
             return
@@ -239,11 +243,16 @@ class Dashboard:
             self._announce(h)
 
     def _announce(self, h: Handover) -> None:
-        """A hand-over shows in every tab: its access line, the status panel, a notification."""
+        """A hand-over shows in every tab: its access line, the status panel, a notification, the
+        message log; and a banner in the tab that lost control."""
         with self._tabs_lock:
             tabs = list(self.tabs.values())
+        s = self.app.snapshot()
+        when = panels.rel_time(s.t_s, s) if s is not None else time.strftime("%H:%M:%S")
+        self.log.add(Entry(when, NOTICE, "station", f"control: {h.reason}"))
         for t in tabs:
             try:
+                t.handover_seen(h)
                 t.refresh_access()
                 t.client.add_notification("Control", h.reason, auto_close_seconds=6.0, color="blue")
             except Exception:  # a tab closing meanwhile
@@ -309,7 +318,7 @@ class Dashboard:
                     self.scene.update(s, slow=is_due("geometry", now))
                 if is_due("text", now):
                     self._update_text(s)
-                self._notify_failsafes(s)
+                self._notify_failsafes(s, self.log.ingest(s))
                 self.stats.update_ms.append((time.perf_counter() - t0) * 1e3)
                 self.stats.cpu_s += time.thread_time() - c0
                 del self.stats.update_ms[:-2000]
@@ -317,20 +326,15 @@ class Dashboard:
                 self.stats.errors += 1
                 log.exception("dashboard update failed")
 
-    def _notify_failsafes(self, s: AppSnapshot) -> None:
-        """A failsafe that fires while the dashboard runs pops up in every tab."""
-        fss = s.failsafes
-        if self._failsafe_mark is None:  # those before the first snapshot are only listed
-            self._failsafe_mark = fss[-1].t_s if fss else -math.inf
-            return
-        new = [f for f in fss if f.t_s > self._failsafe_mark]
+    def _notify_failsafes(self, s: AppSnapshot, new: list[Any]) -> None:
+        """A failsafe that fires while the dashboard runs pops up in every tab (those before the
+        first snapshot are only listed: :meth:`MessageLog.ingest`)."""
         if not new:
             return
-        self._failsafe_mark = new[-1].t_s
         with self._tabs_lock:
             tabs = list(self.tabs.values())
         for f in new:
-            title, body = panels.failsafe_notice(f)
+            title, body = panels.failsafe_notice(f, s)
             self.stats.failsafe_notices += 1
             for t in tabs:
                 try:
@@ -357,7 +361,8 @@ class Dashboard:
     def _update_text(self, s: AppSnapshot) -> None:
         n = 0
         n += self.status.set(panels.status_html(s, self._control_text()))
-        n += self.glance.set(panels.glance_html(s))
+        n += self.glance.set(glance.glance_html(s, self.link_quality.update(s.link)))
+        n += self.messages.set(self.log.html())
         n += self.gains_in_use.set(panels.gains_html(s))
         n += self.estimator.set(panels.estimator_html(s))
         n += self.alerts.set(panels.alerts_html(s))
@@ -373,15 +378,6 @@ class Dashboard:
                 t.refresh_buttons(s)
             except Exception:  # a tab closing meanwhile
                 log.debug("buttons of tab #%d not refreshed", t.cid, exc_info=True)
-
-
-def _has_cookie(header: str, name: str, value: str) -> bool:
-    """Does a Cookie header carry ``name=value``? (constant-time comparison of the value)"""
-    for part in header.split(";"):
-        k, _, v = part.strip().partition("=")
-        if k == name and secrets.compare_digest(v.encode(), value.encode()):
-            return True
-    return False
 
 
 def start_dashboard(

@@ -23,6 +23,7 @@ from __future__ import annotations
 import http
 import ipaddress
 import logging
+import secrets
 import socket
 import threading
 from collections.abc import Callable
@@ -213,3 +214,12 @@ def make_gate(policy: OriginPolicy, login: Login, cookie_name: str, session: str
         )
 
     return gate
+
+
+def has_cookie(header: str, name: str, value: str) -> bool:
+    """Does a Cookie header carry ``name=value``? (constant-time comparison of the value)"""
+    for part in header.split(";"):
+        k, _, v = part.strip().partition("=")
+        if k == name and secrets.compare_digest(v.encode(), value.encode()):
+            return True
+    return False

@@ -19,7 +19,7 @@ AMBER = "#f08c00"
 GREY = "#868e96"
 BLUE = "#1971c2"
 
-_STATE_COLOUR = {
+STATE_COLOUR = {
     FlightState.DISCONNECTED: RED,
     FlightState.CONNECTED: AMBER,
     FlightState.READY: GREEN,
@@ -72,7 +72,7 @@ def waiting_html() -> str:
 
 
 def status_html(s: AppSnapshot, control: str) -> str:
-    colour = _STATE_COLOUR.get(s.state, GREY)
+    colour = STATE_COLOUR.get(s.state, GREY)
     mode = s.vehicle_mode.value if s.vehicle_mode is not None else ABSENT
     armed = badge("ARMED", RED, "armed") if s.armed else badge("disarmed", GREY, "armed")
     rows = [
@@ -104,20 +104,20 @@ def health_text(s: AppSnapshot) -> str:
     )
 
 
-def failsafe_notice(f: Any) -> tuple[str, str]:
+def failsafe_notice(f: Any, s: AppSnapshot | None = None) -> tuple[str, str]:
     """(title, body) of the notification shown in every tab when a failsafe fires."""
-    return f"FAILSAFE: {f.kind.value}", f"{f.reason} → {f.action}"
+    when = "" if s is None else f" ({rel_time(f.t_s, s)})"
+    return f"FAILSAFE: {f.kind.value}{when}", f"{f.reason} → {f.action}"
 
 
-def glance_html(s: AppSnapshot) -> str:
-    """The one line next to the Abort button: state, vehicle mode, armed."""
-    colour = _STATE_COLOUR.get(s.state, GREY)
-    mode = s.vehicle_mode.value if s.vehicle_mode is not None else ABSENT
-    armed = badge("ARMED", RED) if s.armed else badge("disarmed", GREY)
-    e = s.estimate
-    d = f"{e.d_m:.2f} m" if e is not None and e.valid else ABSENT
-    return (f"<div>{badge(s.state.value, colour)} {escape(mode)} {armed} · "
-            f"d <span data-testid='glance-d'>{d}</span></div>")
+def rel_time(t_s: float, s: AppSnapshot) -> str:
+    """A ground time as the operator counts it: "T+12.3 s" after the (latest) arming, else
+    "start+4.0 s" after the flight application started; the raw clock only without either."""
+    if s.armed_at_s is not None and t_s >= s.armed_at_s:
+        return f"T+{t_s - s.armed_at_s:.1f} s"
+    if s.started_at_s is not None:
+        return f"start+{t_s - s.started_at_s:.1f} s"
+    return f"{t_s:.1f} s"
 
 
 def battery_text(b: Any) -> str:
@@ -243,8 +243,8 @@ def gains_html(s: AppSnapshot) -> str:
 
 
 def alerts_html(s: AppSnapshot) -> str:
-    """Pre-arm reasons, failsafes, failing pre-flight checks, flight log errors and the vehicle's
-    messages."""
+    """Pre-arm reasons, failsafes, failing pre-flight checks and flight log errors (the vehicle's
+    messages are in the message log, :mod:`web.messages`)."""
     out = []
     failing = s.preflight.failing()
     if failing:
@@ -265,7 +265,7 @@ def alerts_html(s: AppSnapshot) -> str:
         )
     if s.failsafes:
         items = "".join(
-            f"<li><b>{escape(f.kind.value)}</b> at {f.t_s:.1f} s: {escape(f.reason)} "
+            f"<li><b>{escape(f.kind.value)}</b> at {rel_time(f.t_s, s)}: {escape(f.reason)} "
             f"→ {escape(f.action)}</li>"
             for f in reversed(s.failsafes[-5:])
         )
@@ -273,9 +273,6 @@ def alerts_html(s: AppSnapshot) -> str:
             f"<div data-testid='failsafes'><b style='color:{RED}'>failsafes</b>"
             f"<ul>{items}</ul></div>"
         )
-    if s.statustexts:
-        items = "".join(f"<li>{escape(t)}</li>" for t in reversed(s.statustexts[-5:]))
-        out.append(f"<div><b>vehicle messages</b><ul style='font-size:0.85em'>{items}</ul></div>")
     return "".join(out) or f"<div style='color:{GREY}'>no alerts</div>"
 
 

@@ -1,4 +1,5 @@
-"""Live plots (uplot): d with d*, w_x with ω*, w_z, thrust and tilt over a sliding window.
+"""Live plots (uplot): d with d*, ground speed with v*, w_x with ω*, w_z, thrust and tilt over a
+sliding window.
 
 Samples go into a fixed-size ring of float64 columns (one row per new snapshot); a refresh sends the
 rows inside the window. A value that is not valid (an estimate on the ground, without usable flow or
@@ -17,10 +18,11 @@ import viser
 import viser.uplot as uplot
 
 from groundstation.flight.snapshot import AppSnapshot
+from web.glance import ground_speed_mps
 
 # columns of the ring
-T, D, D_STAR, D_TRUE, WX, W_STAR, WZ, THRUST, TILT = range(9)
-N_COLS = 9
+T, D, D_STAR, D_TRUE, WX, W_STAR, WZ, THRUST, TILT, SPEED, V_STAR = range(11)
+N_COLS = 11
 
 
 @dataclass(frozen=True)
@@ -35,6 +37,7 @@ PLOTS = (
     PlotSpec(
         "d (m)", (D, D_STAR, D_TRUE), ("d", "d*", "d true"), ("#1971c2", "#e8590c", "#2f9e44")
     ),
+    PlotSpec("speed (m/s)", (SPEED, V_STAR), ("ground speed", "v*"), ("#1971c2", "#e8590c")),
     PlotSpec("w_x (1/s)", (WX, W_STAR), ("w_x", "ω*"), ("#1971c2", "#e8590c")),
     PlotSpec("w_z (1/s)", (WZ,), ("w_z",), ("#1971c2",)),
     PlotSpec("thrust (N)", (THRUST,), ("thrust",), ("#7048e8",)),
@@ -66,6 +69,10 @@ class History:
         row[T] = s.t_s - self.t0
         row[D_STAR] = s.d_star_m
         row[W_STAR] = s.omega_star
+        row[V_STAR] = s.v_star_mps
+        v = ground_speed_mps(s)
+        if v is not None:
+            row[SPEED] = v
         e = s.estimate
         if e is not None and e.valid:
             row[D], row[WX], row[WZ] = e.d_m, e.w_x, e.w_z

@@ -443,7 +443,8 @@ class ArduPilotLink:
                 bad_bytes=s.codec.bad_bytes, reboots_detected=s.sync.reboots,
                 targets_sent=self._targets_sent, counters=c, requested_hz=dict(self._requested),
                 signing=s.signing_state, other_autopilots=tuple(s.other_autopilots.values()),
-                spoofed=c["spoofed_source"])
+                spoofed=c["spoofed_source"], packets_seen=s.seq.received,
+                packets_lost=s.seq.lost)
 
 
 if TYPE_CHECKING:

@@ -39,6 +39,7 @@ from drivers.handover import take_all
 from drivers.mavlink import decode
 from drivers.mavlink.codec import MavCodec, MAVLinkMessage, mav
 from drivers.mavlink.dedupe import DuplicateFilter
+from drivers.mavlink.seqloss import SeqLoss
 from drivers.mavlink.signing import wall_timestamp
 from drivers.mavlink.vehicle_lock import Address, VehicleLock
 from drivers.rates import RateMeter
@@ -99,6 +100,8 @@ class MavlinkSession:
         """what the session refused or noted; the vehicle lock counts its own (``vehicle.counts``)"""
         self.vehicle = VehicleLock(cfg, self.samples.append)
         self._dups = DuplicateFilter(cfg.duplicate_window_s)
+        self.seq = SeqLoss()
+        """frames of the locked vehicle missing in its sequence numbers (the link's packet loss)"""
         self.last_rx_s: float | None = None
         """ground time of the last message from the vehicle (any, before its checks)"""
         self.last_valid_s: float | None = None
@@ -270,6 +273,7 @@ class MavlinkSession:
         if self._dups.is_duplicate((src, comp, m.get_seq(), m.get_msgId(), m.get_crc()), t):
             self.counters["duplicates"] += 1
             return
+        self.seq.see(src, comp, m.get_seq())
         self.messages_received += 1
         self.last_rx_s = t
         if not self.connected:

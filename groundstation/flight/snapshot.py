@@ -10,9 +10,9 @@ import numpy as np
 
 from groundstation.config import Config
 from groundstation.core.frames import quat_to_rot, tilt_of
-from groundstation.core.types import AttitudeCommand, BatterySample, FlightMode
+from groundstation.core.types import AttitudeCommand, BatterySample, FlightMode, StatusText
 from groundstation.core.velocity_bias import BiasState, describe
-from groundstation.flight.fsm import COMMANDING, FlightState
+from groundstation.flight.fsm import COMMANDING, FlightState, Transition
 from groundstation.flight.preflight import PreflightReport
 from groundstation.flight.readiness import (
     Readiness,
@@ -104,6 +104,15 @@ class AppSnapshot:
     """the velocity source's estimated bias against the position (status line, issue 13)"""
     cfg: Config | None = None
     """the configuration the readiness is checked against (None: no readiness, every check absent)"""
+    started_at_s: float | None = None
+    """ground time the flight application started (times on the page are relative to it, or to
+    the arming)"""
+    armed_at_s: float | None = None
+    """ground time of the latest transition to ARMED (None: not armed in this run)"""
+    transitions: tuple[Transition, ...] = ()
+    """the latest state transitions, oldest first (the message log)"""
+    vehicle_messages: tuple[StatusText, ...] = ()
+    """the vehicle's latest STATUSTEXTs with their severity, oldest first"""
 
     @functools.cached_property
     def engage_ready(self) -> Readiness:
@@ -155,6 +164,8 @@ def build_snapshot(app: FlightApp, t: float, obs: Observations, mode: CommandMod
     shown = cmd if commanding else None
     fl = None if cur.flow is None else cur.flow.measurement
     trs = app.fsm.transitions
+    armed_at = next((tr.t_s for tr in reversed(trs) if tr.new is FlightState.ARMED), None)
+    texts = app.statustexts[-10:]
     return AppSnapshot(
         t_s=t, state=state, state_reason=trs[-1].reason if trs else "",
         command_mode=mode, vehicle_mode=None if st is None else st.mode,
@@ -163,7 +174,7 @@ def build_snapshot(app: FlightApp, t: float, obs: Observations, mode: CommandMod
         estimate=view, command=shown, thrust_n=None if shown is None else shown.thrust_n,
         tilt_deg=None if shown is None else float(np.degrees(tilt_of(quat_to_rot(shown.q_ned_frd)))),
         failsafes=tuple(sup.failsafes[-20:]), prearm_reasons=tuple(sup.prearm_reasons),
-        statustexts=tuple(s.text for s in app.statustexts[-10:]), preflight=app.preflight,
+        statustexts=tuple(s.text for s in texts), preflight=app.preflight,
         kp=sp.kp, kd=sp.kd, omega_star=sp.omega_star, v_star_mps=sp.v_star_mps,
         d_star_m=sp.d_star_m, region_lower=region.lower,
         region_upper=region.upper, region_ok=region.contains(sp.kd / sp.kp),
@@ -174,4 +185,6 @@ def build_snapshot(app: FlightApp, t: float, obs: Observations, mode: CommandMod
         flow_inliers=None if fl is None else fl.inlier_px, frames_processed=app.stats.frames_processed,
         truth=truth, terrain=app.truth.terrain() if app.truth is not None else (), observations=obs,
         flight_log=app.flight_log.health() if app.flight_log is not None else None,
-        velocity_bias=bias_status(p.vision.bias, app.cfg.estimator.velocity_bias), cfg=app.cfg)
+        velocity_bias=bias_status(p.vision.bias, app.cfg.estimator.velocity_bias), cfg=app.cfg,
+        started_at_s=app.t_start_s, armed_at_s=armed_at, transitions=tuple(trs[-20:]),
+        vehicle_messages=tuple(texts))

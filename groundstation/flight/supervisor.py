@@ -52,6 +52,9 @@ from groundstation.flight.types import (
     Pending,
 )
 
+TAKEOFF_REACHED = 0.95
+"""the take-off is done at this fraction of its target height"""
+
 
 @dataclass
 class Supervisor:
@@ -181,8 +184,9 @@ class Supervisor:
             elif self._arm_deadline is not None:
                 if t > self._arm_deadline:
                     self._arm_deadline = None
-                    reasons = "; ".join(self.prearm_reasons[-3:]) or "no reason given"
-                    self._failsafe(t, FailsafeKind.VEHICLE_DISARMED, "gave up arming", reasons)
+                    why = "; ".join(self.prearm_reasons[-3:]) or "the vehicle gave no reason"
+                    self._failsafe(t, FailsafeKind.VEHICLE_DISARMED, "gave up arming",
+                                   f"arm: not armed after {self.cfg.flight.arm_timeout_s:g} s ({why})")
                 elif t >= self._arm_next_try and not self._has_pending(ActionKind.ARM):
                     self._arm_next_try = t + self.cfg.flight.arm_retry_s
                     self._do(t, Action(ActionKind.ARM, reason="arm"))
@@ -302,11 +306,12 @@ class Supervisor:
     def _takeoff(self, obs: Observations) -> CommandMode:
         t = obs.t_s
         h = self._takeoff_height or self.cfg.flight.takeoff_height_m
-        if obs.height_m is not None and obs.height_m >= 0.95 * h:
+        if obs.height_m is not None and obs.height_m >= TAKEOFF_REACHED * h:
             self.fsm.go(t, FlightState.HOVER, f"reached {obs.height_m:.2f} m")
             return self._hover_mode()
         if self.fsm.time_in_state(t) > self.cfg.flight.takeoff_timeout_s:
-            self._fallback(t, FallbackMode.LAND, "take-off timed out")
+            self._fallback(t, FallbackMode.LAND, takeoff_timeout_reason(
+                obs.height_m, h, self.cfg.flight.takeoff_timeout_s))
             return CommandMode.NONE
         return (
             CommandMode.RAMP
@@ -454,3 +459,10 @@ class Supervisor:
 
     def _failsafe(self, t: float, kind: FailsafeKind, action: str, reason: str) -> None:
         self.failsafes.append(FailsafeEvent(t, kind, action, reason))
+
+
+def takeoff_timeout_reason(height_m: float | None, target_m: float, timeout_s: float) -> str:
+    """The take-off timeout in words: "take-off: reached 0.96 m of 1.00 m in 30 s"."""
+    got = "no height known" if height_m is None else f"reached {height_m:.2f} m"
+    need = TAKEOFF_REACHED * target_m
+    return f"take-off: {got} of {target_m:.2f} m in {timeout_s:g} s (needs {need:.2f} m)"

@@ -281,3 +281,44 @@ def test_velocity_source_disagreement_is_an_alarm_not_a_failsafe(rig):
     assert sup.step(obs(veh, t + 1.1, velocity_integrity=why)) is CommandMode.FOLLOW
     assert len([f for f in sup.failsafes if f.kind is FailsafeKind.VELOCITY_SOURCE]) == 2
     assert all(f.alarm for f in sup.failsafes)
+
+
+def test_takeoff_timeout_says_the_height_reached_of_the_target(rig):
+    """Issue 14 §3: the reason of a timeout is the numbers, not "timed out"."""
+    cfg, fsm, veh, sup = rig
+    t = 0.0
+    for _ in range(3):
+        sup.step(obs(veh, t))
+        t += 0.1
+    sup.request(Request(RequestKind.ARM), obs(veh, t))
+    for _ in range(5):
+        sup.step(obs(veh, t))
+        veh.settle(t)
+        t += 0.1
+    assert sup.request(Request(RequestKind.TAKEOFF), obs(veh, t)).accepted
+    veh.settle(t)
+    t_end = t + cfg.flight.takeoff_timeout_s + 1.0
+    while fsm.state is FlightState.TAKEOFF and t < t_end:
+        sup.step(obs(veh, t, height_m=0.9))
+        t += 0.5
+    assert fsm.state is FlightState.LANDING
+    limit = f"{cfg.flight.takeoff_timeout_s:g} s"
+    assert fsm.transitions[-1].reason.startswith(
+        f"take-off: reached 0.90 m of {cfg.flight.takeoff_height_m:.2f} m in {limit}"), fsm.transitions[-1]
+
+
+def test_arm_give_up_names_the_time_and_no_invented_prearm_failure(rig):
+    cfg, fsm, veh, sup = rig
+    veh.refuse_arm = 10_000
+    t = 0.0
+    for _ in range(3):
+        sup.step(obs(veh, t))
+        t += 0.1
+    sup.request(Request(RequestKind.ARM), obs(veh, t))
+    while not sup.failsafes and t < cfg.flight.arm_timeout_s + 5.0:
+        sup.step(obs(veh, t))
+        veh.settle(t)
+        t += 0.1
+    f = sup.failsafes[-1]
+    assert f.reason.startswith(f"arm: not armed after {cfg.flight.arm_timeout_s:g} s"), f
+    assert "EKF attitude is bad" in f.reason

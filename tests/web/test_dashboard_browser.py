@@ -2,8 +2,10 @@
 
 The simulator serves MAVLink over UDP and video as MJPEG over HTTP; the flight application connects
 to them as to a vehicle; the dashboard serves it with an operator token. The tests run in file order
-on one flight: watch-only tab, hand-over, the gains check, then arm → take off → engage → abort;
-then the token in the URL, and a page of another origin refused at the WebSocket upgrade.
+on one flight: watch-only tab (every control disabled with the reason), hand-over (the banner in
+the tab that lost control, the message log), the gains check, then arm → take off → engage →
+abort with the at-a-glance values; then the token in the URL, and a page of another origin refused
+at the WebSocket upgrade.
 A screenshot per test goes to artifacts/web/.
 """
 
@@ -11,6 +13,7 @@ from __future__ import annotations
 
 import dataclasses
 import http.server
+import re
 import threading
 import time
 
@@ -127,12 +130,25 @@ def test_page_connects_and_shows_the_flight(flight, dash, operator):
         page.locator("[data-testid=vehicle-mode]").inner_text()
         == flight.app.snapshot().vehicle_mode.value
     )
-    # camera view (a JPEG blob), five uplot charts, the 3D canvas
+    # camera view (a JPEG blob), six uplot charts, the 3D canvas
     page.locator("img[src^='blob:']").first.wait_for()
-    wait_for(lambda: page.locator(".uplot canvas").count() >= 5, 30, "five live plots")
-    assert page.locator("canvas").count() >= 6
-    for label in ("d (m)", "w_x (1/s)", "w_z (1/s)", "thrust (N)", "tilt (°)"):
+    wait_for(lambda: page.locator(".uplot canvas").count() >= 6, 30, "six live plots")
+    assert page.locator("canvas").count() >= 7
+    for label in ("d (m)", "speed (m/s)", "w_x (1/s)", "w_z (1/s)", "thrust (N)", "tilt (°)"):
         assert page.locator(".uplot").filter(has_text=label).count() == 1, label
+    # at a glance, on the ground before arming: a ground speed and the link quality, but no
+    # clearance (the estimate is not valid on the ground) and no height above the take-off point
+    # (it is the arming point): "—", never a number
+    glance = _glance(page)
+    wait_for(lambda: (g := glance()) and g["glance-loss"].endswith("%") and g["glance-rtt"].endswith("ms"),
+             30, "the link quality at a glance")
+    g = glance()
+    assert g["glance-d"] == "—" and g["glance-height"] == "—", g
+    assert re.fullmatch(r"\d+\.\d\d m/s", g["glance-speed"]), g
+    assert float(g["glance-loss"][:-2]) < 5.0 and g["glance-rates"].count("/") == 1, g
+    # the message log already holds the vehicle's start-up messages and the first transitions
+    log_text = page.locator("[data-testid=message-log]").inner_text()
+    assert "CONNECTED → READY" in log_text and "vehicle" in log_text, log_text
     assert dash.stats.errors == 0
     screenshot(page, "connected")
 
@@ -154,18 +170,22 @@ def test_engage_and_take_off_are_disabled_with_the_reason_before_readiness(fligh
     screenshot(page, "engage_disabled_before_readiness")
 
 
-def test_tab_without_token_cannot_arm(flight, watcher):
+CONTROLS = ("Arm", "Disarm", "Take off", "Engage", "Disengage", "ABORT → LAND", "Apply gains",
+            "Apply set-points")
+
+
+def test_watch_only_tab_has_every_control_disabled_with_the_reason(flight, watcher):
+    """Issue 14 §4: nothing to click in a watch-only tab, and it says why beside the buttons."""
     wait_for(lambda: "WATCH ONLY" in access_text(watcher), 20, "watch-only access line")
-    click(watcher.get_by_role("button", name="Arm", exact=True))
-    txt = wait_result(watcher, "refused", "watch-only")
-    assert "arm" in txt
-    assert watcher.get_by_role("button", name="Confirm arm").count() == 0  # no modal offered
-    click(watcher.get_by_role("button", name="ABORT → LAND"))  # abort is a control too
-    wait_result(watcher, "abort", "refused", "watch-only")
-    time.sleep(1.0)
+    for name in CONTROLS:
+        b = watcher.get_by_role("button", name=name, exact=True)
+        wait_for(b.is_disabled, 20, f"{name} disabled in the watch-only tab")
+    why = watcher.locator("[data-testid=why-disabled]").inner_text()
+    assert "all controls" in why and "watch-only" in why and "operator token" in why, why
+    assert "watch-only" in watcher.locator("[data-testid=why-disabled-tuning]").inner_text()
     s = flight.app.snapshot()
     assert not s.armed and s.state is FlightState.READY
-    screenshot(watcher, "watch_only_refused")
+    screenshot(watcher, "watch_only_disabled")
 
 
 def test_control_hand_over_is_visible_in_both_tabs(dash, operator, watcher):
@@ -178,12 +198,33 @@ def test_control_hand_over_is_visible_in_both_tabs(dash, operator, watcher):
     sid = dash.access.controller
     ctl = operator.locator("[data-testid=controller]")
     wait_for(lambda: ctl.inner_text() == f"tab #{sid}", 20, "status line naming the new controller")
-    click(operator.get_by_role("button", name="Arm", exact=True))
-    wait_result(operator, "refused", "does not have control")
+    # the tab that lost control: a banner that stays (not only a toast), its controls disabled
+    banner = operator.locator("[data-testid=lost-control]")
+    wait_for(lambda: banner.count() and banner.is_visible(), 20, "the lost-control banner")
+    assert "CONTROL LOST" in banner.inner_text() and f"tab #{sid}" in banner.inner_text()
+    arm = operator.get_by_role("button", name="Arm", exact=True)
+    wait_for(arm.is_disabled, 20, "Arm disabled in the tab without control")
+    why = operator.locator("[data-testid=why-disabled]").inner_text()
+    assert f"tab #{sid} has control" in why and "Take control" in why, why
+    assert not operator.get_by_role("button", name="ABORT → LAND").is_disabled()  # abort stays
+    assert second.locator("[data-testid=lost-control]").count() == 0
+    # the message log says it too, and counts it unread
+    log = operator.locator("[data-testid=message-log]")
+    wait_for(lambda: f"control: tab #{sid} taken over control" in log.inner_text(), 20,
+             "the hand-over in the message log")
+    unread = operator.locator("[data-testid=unread]")
+    assert int(unread.inner_text().split()[0]) >= 1
     screenshot(operator, "hand_over")
+    time.sleep(6.5)  # longer than the hand-over toast (6 s): the banner is still there
+    assert banner.is_visible()
+    click(operator.get_by_role("button", name="Mark read", exact=True))
+    wait_for(lambda: unread.inner_text() == "0 unread", 20, "the unread count cleared")
     click(operator.get_by_role("button", name="Take control", exact=True))
     wait_for(lambda: "IN CONTROL" in access_text(operator), 20, "operator took control back")
     wait_for(lambda: "UNLOCKED" in access_text(second), 20, "second tab sees the hand-over")
+    wait_for(lambda: not banner.count() or not banner.is_visible(), 20, "the banner gone once back")
+    lost = second.locator("[data-testid=lost-control]")
+    wait_for(lambda: lost.count() and lost.is_visible(), 20, "the banner in the second tab")
     second.close()
 
 
@@ -205,6 +246,23 @@ def test_gain_edit_outside_region_23_is_refused(flight, operator):
     kd.fill(f"{kd0:g}")
     kd.press("Tab")
     wait_for(lambda: region.inner_text() == "region (23) satisfied", 20, "region satisfied again")
+
+
+def _glance(page):
+    """A function reading the at-a-glance values (test id → text), {} while not there."""
+    ids = ("glance-height", "glance-d", "glance-speed", "glance-loss", "glance-rates", "glance-rtt",
+           "glance-time")
+
+    def read() -> dict[str, str]:
+        out = {}
+        for tid in ids:
+            loc = page.locator(f"[data-testid={tid}]")
+            if not loc.count():
+                return {}
+            out[tid] = loc.first.inner_text().strip()
+        return out
+
+    return read
 
 
 def _d_plot_image(page) -> str:
@@ -235,6 +293,9 @@ def test_arm_take_off_engage_and_abort(flight, operator):
     wait_for(lambda: app.snapshot().armed, 60, "the vehicle to report armed")
     armed = page.locator("[data-testid=armed]")
     wait_for(lambda: armed.inner_text() == "ARMED", 20, "ARMED in the page")
+    height = page.locator("[data-testid=glance-height]")
+    wait_for(lambda: re.fullmatch(r"-?\d+\.\d\d m", height.inner_text()), 20, "a height once armed")
+    assert abs(float(height.inner_text()[:-2])) < 0.2
     # Take off to the configured height
     click(page.get_by_role("button", name="Take off", exact=True))
     wait_result(page, "takeoff", "accepted")
@@ -259,6 +320,15 @@ def test_arm_take_off_engage_and_abort(flight, operator):
             20,
             "FOLLOWING in the page",
         )
+    # at a glance in flight: height and clearance side by side, numbers now
+    g = _glance(page)
+    wait_for(lambda: (v := g()) and v["glance-d"] != "—" and v["glance-height"] != "—", 20,
+             "height and clearance at a glance in flight")
+    v = g()
+    assert 0.5 < float(v["glance-height"][:-2]) < 2.0 and 0.3 < float(v["glance-d"][:-2]) < 3.0, v
+    assert v["glance-time"].startswith("T+"), v
+    log_text = page.locator("[data-testid=message-log]").inner_text()
+    assert "ARMED → TAKEOFF" in log_text and "takeoff accepted" in log_text, log_text
     # the d plot is live
     img0 = _d_plot_image(page)
     wait_for(lambda: _d_plot_image(page) != img0, 10, "the d plot to change")

@@ -20,6 +20,7 @@ from groundstation.flight.snapshot import AppSnapshot, EstimateView
 from groundstation.flight.types import CommandMode, Observations
 from groundstation.ports import LinkHealth, VideoHealth
 from web import panels
+from web.glance import LinkQuality, glance_html
 from web.plots import D_STAR, THRUST, TILT, WX, WZ, D, History, plot_columns
 from web.readiness import ENGAGE_HINT, TAKEOFF_HINT, controls_view, readiness_html
 
@@ -128,12 +129,13 @@ def test_invalid_estimate_is_a_dash_never_a_number():
     assert NUMBER.findall(_row(est, "clearance margin")) == []
     assert panels.GREEN not in _row(est, "clearance margin")  # no green margin for an invalid d
     assert "(1.00 m)" in _row(est, "d (d*)")  # the set-point d* is still shown
-    assert "143" not in panels.glance_html(landed) and f"d <span data-testid='glance-d'>{panels.ABSENT}" in (
-        panels.glance_html(landed))
+    g = glance_html(landed, LinkQuality().update(landed.link))
+    assert "143" not in g and re.search(f"data-testid='glance-d'[^>]*>{panels.ABSENT}<", g)
     # in flight without usable flow
     noflow = snapshot(FlightState.HOVER, observe(valid_flow_age_s=2.0, flow_valid_for_s=0.0))
     assert "no usable flow for 2.00 s" in panels.estimator_html(noflow)
-    assert panels.ABSENT in panels.glance_html(noflow)
+    assert re.search(f"data-testid='glance-d'[^>]*>{panels.ABSENT}<",
+                     glance_html(noflow, LinkQuality().update(noflow.link)))
 
 
 def test_valid_estimate_is_shown():
@@ -141,7 +143,7 @@ def test_valid_estimate_is_shown():
     est = panels.estimator_html(s)
     assert "1.02 m" in _row(est, "d (d*)") and "+0.72 m" in _row(est, "clearance margin")
     assert "4.90 N" in _row(est, "thrust / tilt") and "3.2 °" in _row(est, "thrust / tilt")
-    assert "d <span data-testid='glance-d'>1.02 m" in panels.glance_html(s)
+    assert re.search("data-testid='glance-d'[^>]*>1.02 m<", glance_html(s, LinkQuality().update(s.link)))
 
 
 def test_no_command_streamed_no_thrust_shown():
