@@ -219,11 +219,13 @@ class TabControls:
     def handover_seen(self, h: Handover) -> None:
         """The banner: shown when another tab took control from this one, until it is back."""
         if h.old == self.cid and h.new not in (None, self.cid):
+            s = self.app.snapshot()
+            when = rel_time(s.t_s, s) if s is not None else time.strftime("%H:%M:%S")
             self.banner.content = (
                 f"<div data-testid='lost-control' style='background:{RED};color:white;"
-                f"border-radius:4px;padding:4px 8px;font-weight:600'>CONTROL LOST at "
-                f"{time.strftime('%H:%M:%S')}: {escape(h.reason)}. This tab no longer sends "
-                "controls (Abort still works); press 'Take control' to take it back.</div>")
+                f"border-radius:4px;padding:4px 8px;font-weight:600'>CONTROL LOST at {when}: "
+                f"{escape(h.reason)}. This tab no longer sends controls (Abort still works); "
+                "press 'Take control' to take it back.</div>")
             self.banner.visible = True
         elif h.new == self.cid:
             self.banner.visible = False

@@ -65,6 +65,7 @@ class MessageLog:
         self._last_fs: Any = None
         self._last_text: Any = None
         self._first = True
+        self._html: tuple[int, str] = (-1, "")
 
     def add(self, e: Entry) -> None:
         with self._lock:
@@ -104,6 +105,11 @@ class MessageLog:
         return [] if first else list(fss)
 
     def html(self, limit: int = 150) -> str:
+        """The newest ``limit`` entries, newest first, in a scrolling box (rebuilt only when an
+        entry was added)."""
+        total = self.total
+        if self._html[0] == total:
+            return self._html[1]
         rows = []
         for e in reversed(self.entries()[-limit:]):
             c = _COLOUR.get(e.severity, "inherit")
@@ -113,8 +119,10 @@ class MessageLog:
                 f"{escape(e.when)} · {escape(e.source)} · {_WORD.get(e.severity, '?')}</small> "
                 f"{escape(e.text)}</div>")
         body = "".join(rows) or f"<div style='color:{GREY}'>no messages yet</div>"
-        return (f"<div data-testid='message-log' style='max-height:220px;overflow-y:auto;"
+        html = (f"<div data-testid='message-log' style='max-height:220px;overflow-y:auto;"
                 f"font-size:0.8em'>{body}</div>")
+        self._html = (total, html)
+        return html
 
 
 class TabMessages:

@@ -63,8 +63,8 @@ class History:
         if s.t_s <= self._last_t:
             return False
         self._last_t = s.t_s
-        if self.t0 is None:
-            self.t0 = s.t_s
+        if self.t0 is None:  # the plots' time axis: seconds since the flight application started
+            self.t0 = s.started_at_s if s.started_at_s is not None else s.t_s
         row = np.full(N_COLS, np.nan)
         row[T] = s.t_s - self.t0
         row[D_STAR] = s.d_star_m

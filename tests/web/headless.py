@@ -15,6 +15,7 @@ import os
 import shutil
 import tempfile
 import time
+import warnings
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
@@ -121,7 +122,8 @@ class Browser:
         else:
             page = self.ctx.new_page()
         page.goto(url + ("&" + PAGE_QUERY[1:] if "?" in url else PAGE_QUERY))
-        page.get_by_role("button", name="ABORT → LAND").wait_for(timeout=120_000)
+        # a second tab on a saturated machine: 97 s measured (load average 14-20 on two cores)
+        page.get_by_role("button", name="ABORT → LAND").wait_for(timeout=240_000)
         return page
 
     def close(self) -> None:
@@ -139,10 +141,20 @@ def click(locator: Any) -> None:
     locator.click(no_wait_after=True)
 
 
-def screenshot(page: Any, name: str) -> Path:
+def screenshot(page: Any, name: str, timeout_s: float = 30.0) -> Path | None:
+    """A PNG of the page in artifacts/web/ (None when it could not be taken in ``timeout_s``).
+    A screenshot is an artifact, not an assertion: it waits for a frame of the page, which a
+    page rendering in software on a saturated machine may not give for a minute (seen with load
+    averages of 14 on two cores); the test goes on without it."""
+    from playwright.sync_api import TimeoutError as PlaywrightTimeout
+
     ARTIFACTS.mkdir(parents=True, exist_ok=True)
     path = ARTIFACTS / f"{name}.png"
-    page.screenshot(path=str(path))
+    try:
+        page.screenshot(path=str(path), timeout=timeout_s * 1e3)
+    except PlaywrightTimeout:
+        warnings.warn(f"no screenshot {name}: the page gave no frame in {timeout_s:g} s", stacklevel=2)
+        return None
     return path
 
 

@@ -293,11 +293,14 @@ def test_arm_take_off_engage_and_abort(flight, operator):
     wait_for(lambda: app.snapshot().armed, 60, "the vehicle to report armed")
     armed = page.locator("[data-testid=armed]")
     wait_for(lambda: armed.inner_text() == "ARMED", 20, "ARMED in the page")
-    height = page.locator("[data-testid=glance-height]")
-    wait_for(lambda: re.fullmatch(r"-?\d+\.\d\d m", height.inner_text()), 20, "a height once armed")
-    assert abs(float(height.inner_text()[:-2])) < 0.2
-    # Take off to the configured height
-    click(page.get_by_role("button", name="Take off", exact=True))
+    # Take off to the configured height, as soon as the page enables it (armed on the ground, the
+    # vehicle disarms itself after a while)
+    takeoff = page.get_by_role("button", name="Take off", exact=True)
+    try:
+        wait_for(takeoff.is_enabled, 60, "Take off enabled")
+    except AssertionError as e:  # say why: the readiness the page showed
+        raise AssertionError(f"{e}; {refusal('take-off', app.snapshot().takeoff_ready)}") from e
+    click(takeoff)
     wait_result(page, "takeoff", "accepted")
     wait_for(lambda: app.snapshot().state is FlightState.HOVER, 60, "HOVER after take-off")
     # Engage terrain following: the button is enabled once the engage readiness passes (the flow

@@ -151,3 +151,19 @@ def test_speed_plot_has_ground_speed_and_v_star():
     rows = h.window(1e9)
     assert rows[0, SPEED] == 0.5 and np.isnan(rows[1, SPEED])
     assert np.all(rows[:, V_STAR] == _flying().v_star_mps)
+
+
+def test_the_reasons_are_written_beside_the_buttons():
+    """viser 1.1.1 renders no tooltip on a button: the reasons must be visible text."""
+    from web.buttons import reasons_html
+    from web.controls import FLIGHT, TUNING
+
+    watch = reasons_html(buttons_view(_flying(), Access.WATCH), FLIGHT, "why")
+    assert "disabled (all controls): " + WATCH_HINT in watch.replace("&#x27;", "'")
+    other = reasons_html(buttons_view(_flying(), Access.UNLOCKED, controller=3), FLIGHT, "why")
+    assert "Arm, Disarm, Take off, Engage, Disengage" in other and "tab #3 has control" in other
+    ready = snapshot(FlightState.READY, observe(status=VehicleStatus(50.0, FlightMode.GUIDED, False, 0, 3)))
+    mine = reasons_html(buttons_view(ready, Access.CONTROL), FLIGHT, "why")
+    assert "<b>Disarm</b>: the vehicle is not armed" in mine and "<b>Take off</b>: take-off not ready" in mine
+    assert "<b>Arm</b>" not in mine
+    assert reasons_html(buttons_view(ready, Access.CONTROL), TUNING, "why") == ""
