@@ -303,17 +303,35 @@ def test_arm_take_off_engage_and_abort(flight, operator):
     click(takeoff)
     wait_result(page, "takeoff", "accepted")
     wait_for(lambda: app.snapshot().state is FlightState.HOVER, 60, "HOVER after take-off")
+    # at a glance, hovering: the height above the take-off point, the time since arming; the
+    # message log has the take-off (the request and the transition)
+    g = _glance(page)
+    wait_for(lambda: (v := g()) and v["glance-height"] != "—" and float(v["glance-height"][:-2]) > 0.5,
+             20, "the height at a glance")
+    v = g()
+    assert float(v["glance-height"][:-2]) < 2.0 and v["glance-time"].startswith("T+"), v
+    log_text = page.locator("[data-testid=message-log]").inner_text()
+    assert "ARMED → TAKEOFF" in log_text and "takeoff accepted" in log_text, log_text
     # Engage terrain following: the button is enabled once the engage readiness passes (the flow
     # usable for 1 s, a valid estimate, ...; issue 14 §1)
+    from playwright.sync_api import TimeoutError as PlaywrightTimeout  # chromium_missing: there
+
     t_end = time.monotonic() + 120.0
+    engage = page.get_by_role("button", name="Engage", exact=True)
     while True:
         _wait_engage_ready(app, 90.0)
-        click(page.get_by_role("button", name="Engage", exact=True))
+        try:
+            engage.click(no_wait_after=True, timeout=15_000)
+        except PlaywrightTimeout:
+            # disabled again before the page enabled it (on two busy cores the flow can drop
+            # out, issue 14 §6): the page follows the readiness, wait for it once more
+            assert time.monotonic() < t_end, "Engage never enabled long enough to be clicked"
+            continue
         txt = wait_result(page, "engage", timeout_s=60.0)
         if "accepted" in txt:
             break
-        # refused: the readiness changed between the page's look and the click (on two busy
-        # cores the flow can drop out, issue 14 §6); the reason is on the page, try again
+        # refused: the readiness changed between the page's look and the click; the reason is
+        # on the page, try again
         assert "engage refused: " in txt and time.monotonic() < t_end, txt
     assert any(tr.new is FlightState.FOLLOWING for tr in app.fsm.transitions)
     state = page.locator("[data-testid=state]")
@@ -323,15 +341,10 @@ def test_arm_take_off_engage_and_abort(flight, operator):
             20,
             "FOLLOWING in the page",
         )
-    # at a glance in flight: height and clearance side by side, numbers now
+    # at a glance in flight: the clearance beside the height, a number now (engage needs it valid)
     g = _glance(page)
-    wait_for(lambda: (v := g()) and v["glance-d"] != "—" and v["glance-height"] != "—", 20,
-             "height and clearance at a glance in flight")
-    v = g()
-    assert 0.5 < float(v["glance-height"][:-2]) < 2.0 and 0.3 < float(v["glance-d"][:-2]) < 3.0, v
-    assert v["glance-time"].startswith("T+"), v
-    log_text = page.locator("[data-testid=message-log]").inner_text()
-    assert "ARMED → TAKEOFF" in log_text and "takeoff accepted" in log_text, log_text
+    wait_for(lambda: (v := g()) and v["glance-d"] != "—", 20, "the clearance at a glance")
+    assert 0.3 < float(g()["glance-d"][:-2]) < 3.0, g()
     # the d plot is live
     img0 = _d_plot_image(page)
     wait_for(lambda: _d_plot_image(page) != img0, 10, "the d plot to change")
