@@ -41,9 +41,10 @@ HINTS = {
     "apply_gains": "send kP and kD (region (23) checked as typed, below)",
     "abort": "one click, no confirmation: the vehicle lands (any unlocked tab)",
     "take": "take control of the vehicle from this tab",
+    "excite": "a few degrees of roll in the hover until the video latency is measured",
 }
 
-CONTROLS = ("arm", "disarm", "takeoff", "engage", "disengage", "apply_sp", "apply_gains")
+CONTROLS = ("arm", "disarm", "takeoff", "excite", "engage", "disengage", "apply_sp", "apply_gains")
 """the controls that need control of the vehicle (besides Abort and Take control)"""
 
 
@@ -76,12 +77,14 @@ def buttons_view(s: AppSnapshot | None, access: Access, controller: int | None =
     out["disarm"] = (ButtonView(False, HINTS["disarm"]) if s.armed
                      else ButtonView(True, "the vehicle is not armed"))
     out["disengage"] = _decided(s, RequestKind.DISENGAGE, HINTS["disengage"])
+    out["excite"] = _decided(s, RequestKind.EXCITE, HINTS["excite"])
     out["apply_sp"] = ButtonView(False, HINTS["apply_sp"])
     out["apply_gains"] = ButtonView(False, HINTS["apply_gains"])
     return out
 
 
-LABELS = {"arm": "Arm", "disarm": "Disarm", "takeoff": "Take off", "engage": "Engage",
+LABELS = {"arm": "Arm", "disarm": "Disarm", "takeoff": "Take off", "excite": "Measure latency",
+          "engage": "Engage",
           "disengage": "Disengage", "apply_sp": "Apply set-points", "apply_gains": "Apply gains",
           "abort": "ABORT", "take": "Take control"}
 

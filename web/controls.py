@@ -31,7 +31,7 @@ from web.readiness import ButtonView
 
 log = logging.getLogger(__name__)
 
-FLIGHT = ("abort", "take", "arm", "disarm", "takeoff", "engage", "disengage")
+FLIGHT = ("abort", "take", "arm", "disarm", "takeoff", "excite", "engage", "disengage")
 TUNING = ("apply_sp", "apply_gains")
 
 
@@ -124,6 +124,10 @@ class TabControls:
                 self.takeoff,
                 lambda: self._send(RequestKind.TAKEOFF, {"height_m": _num(self.height)}),
             )
+            # the latency excitation (issue 13 §6): a few degrees of roll in the hover until the
+            # online video-latency estimate is confident (plans run it before engage by themselves)
+            self.excite = gui.add_button("Measure latency", order=23.5, disabled=True)
+            self._on(self.excite, lambda: self._send(RequestKind.EXCITE))
             self.engage = gui.add_button("Engage", color="green", order=24.0, disabled=True)
             self._on(
                 self.engage,
@@ -168,7 +172,8 @@ class TabControls:
         with where.messages:
             self.messages = TabMessages(gui, log, order=1.0)
         self._buttons = {
-            "arm": self.arm, "disarm": self.disarm, "takeoff": self.takeoff, "engage": self.engage,
+            "arm": self.arm, "disarm": self.disarm, "takeoff": self.takeoff, "excite": self.excite,
+            "engage": self.engage,
             "disengage": self.disengage, "apply_sp": self.apply_sp, "apply_gains": self.apply_gains,
             "abort": self.abort, "take": self.take,
         }

@@ -166,5 +166,9 @@ def glance_html(s: AppSnapshot, q: LinkQualityView) -> str:
         f" <small>({s.v_star_mps:.2f})</small></td>"
         f"<td rowspan='2'>{attitude_svg(roll_pitch_deg(s))}</td></tr></table>"
     )
+    latency = (f"<div style='font-size:0.8em'>video latency <span data-testid='glance-latency' "
+               f"style='color:{GREEN if s.video_latency_measured else GREY}'>"
+               f"{escape(s.video_latency_status or ABSENT)}</span>"
+               + (f" · excitation {escape(s.excitation)}" if s.excitation else "") + "</div>")
     return (f"<div>{badge(s.state.value, colour)} {escape(mode)} {armed}{since}</div>{numbers}"
-            f"<div style='font-size:0.8em'>{link_text(q)}</div>")
+            f"<div style='font-size:0.8em'>{link_text(q)}</div>{latency}")

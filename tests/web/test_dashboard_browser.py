@@ -170,8 +170,8 @@ def test_engage_and_take_off_are_disabled_with_the_reason_before_readiness(fligh
     screenshot(page, "engage_disabled_before_readiness")
 
 
-CONTROLS = ("Arm", "Disarm", "Take off", "Engage", "Disengage", "ABORT → LAND", "Apply gains",
-            "Apply set-points")
+CONTROLS = ("Arm", "Disarm", "Take off", "Measure latency", "Engage", "Disengage", "ABORT → LAND",
+            "Apply gains", "Apply set-points")
 
 
 def test_watch_only_tab_has_every_control_disabled_with_the_reason(flight, watcher):

@@ -54,6 +54,12 @@ def test_glance_shows_height_clearance_speed_link_and_time_since_arming():
     roll, pitch = roll_pitch_deg(s)
     assert abs(roll - 10.0) < 1e-6 and abs(pitch) < 1e-6
     assert "data-roll='10.0'" in attitude_svg((roll, pitch))
+    assert _value(g, "glance-latency") == ABSENT  # no latency status in this snapshot
+    lat = dataclasses.replace(s, video_latency_measured=True, excitation="done after 3.5 s: confident",
+                              video_latency_status="measured 146 ms ± 1.4 ms (configured 80 ms)")
+    g2 = glance_html(lat, LinkQuality().update(s.link))
+    assert _value(g2, "glance-latency") == "measured 146 ms ± 1.4 ms (configured 80 ms)"
+    assert "excitation done after 3.5 s: confident" in g2
 
 
 def test_glance_shows_dashes_for_what_is_not_known_or_not_valid():
@@ -105,6 +111,7 @@ def test_controls_follow_the_state_in_the_controlling_tab():
     assert v["disarm"].disabled and v["disarm"].hint == "the vehicle is not armed"
     assert v["disengage"].disabled and "not following" in v["disengage"].hint
     assert v["takeoff"].disabled and v["engage"].disabled and not v["abort"].disabled
+    assert v["excite"].disabled and "only in HOVER" in v["excite"].hint  # the latency excitation
     following = buttons_view(_flying(), Access.CONTROL)
     assert following["arm"].disabled and "cannot arm: state is FOLLOWING" in following["arm"].hint
     assert not following["disarm"].disabled and not following["disengage"].disabled
@@ -161,7 +168,7 @@ def test_the_reasons_are_written_beside_the_buttons():
     watch = reasons_html(buttons_view(_flying(), Access.WATCH), FLIGHT, "why")
     assert "disabled (all controls): " + WATCH_HINT in watch.replace("&#x27;", "'")
     other = reasons_html(buttons_view(_flying(), Access.UNLOCKED, controller=3), FLIGHT, "why")
-    assert "Arm, Disarm, Take off, Engage, Disengage" in other and "tab #3 has control" in other
+    assert "Arm, Disarm, Take off, Measure latency, Engage, Disengage" in other and "tab #3 has control" in other
     ready = snapshot(FlightState.READY, observe(status=VehicleStatus(50.0, FlightMode.GUIDED, False, 0, 3)))
     mine = reasons_html(buttons_view(ready, Access.CONTROL), FLIGHT, "why")
     assert "<b>Disarm</b>: the vehicle is not armed" in mine and "<b>Take off</b>: take-off not ready" in mine
