@@ -168,7 +168,8 @@ def test_the_reasons_are_written_beside_the_buttons():
     watch = reasons_html(buttons_view(_flying(), Access.WATCH), FLIGHT, "why")
     assert "disabled (all controls): " + WATCH_HINT in watch.replace("&#x27;", "'")
     other = reasons_html(buttons_view(_flying(), Access.UNLOCKED, controller=3), FLIGHT, "why")
-    assert "Arm, Disarm, Take off, Measure latency, Engage, Disengage" in other and "tab #3 has control" in other
+    assert "Arm, Disarm, Take off, Measure latency, Engage, Disengage" in other
+    assert "tab #3 has control" in other
     ready = snapshot(FlightState.READY, observe(status=VehicleStatus(50.0, FlightMode.GUIDED, False, 0, 3)))
     mine = reasons_html(buttons_view(ready, Access.CONTROL), FLIGHT, "why")
     assert "<b>Disarm</b>: the vehicle is not armed" in mine and "<b>Take off</b>: take-off not ready" in mine
