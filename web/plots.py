@@ -6,7 +6,10 @@ rows inside the window. A value that is not valid (an estimate on the ground, wi
 attitude) or not in force (no command streamed) is NaN, never a number: uplot leaves it out of its
 auto-range and draws nothing for it (viser hands it Float64Arrays, where there is no null: uplot
 then joins the two valid ends of a gap with a straight line once valid values resume in view;
-see :func:`plot_columns` for a series all NaN in the window).
+see :func:`plot_columns` for a series all NaN in the window). uplot's auto-range fails when the
+first sample in view is NaN (the whole plot blank, axes included: seen in chromium with viser
+1.1.1, the d and w_x plots while an invalid stretch scrolled out of the window), so the y range is
+set here (:func:`y_range`), rounded so that it is sent again only when it really changes.
 """
 
 from __future__ import annotations
@@ -115,6 +118,7 @@ class LivePlots:
         self.show_truth = show_truth
         self.handles: list[viser.GuiUplotHandle] = []
         self._cols: list[list[int]] = []
+        self._ranges: list[tuple[float, float] | None] = []
         self.updates = 0
         empty = np.zeros(2)
         for spec in PLOTS:
@@ -134,6 +138,7 @@ class LivePlots:
             )
             self.handles.append(h)
             self._cols.append(cols)
+            self._ranges.append(None)
 
     def add(self, s: AppSnapshot) -> bool:
         return self.history.add(s)
@@ -143,9 +148,30 @@ class LivePlots:
         if len(rows) < 2:
             return
         x = np.ascontiguousarray(rows[:, T])
-        for h, cols in zip(self.handles, self._cols, strict=True):
-            h.data = (x, *plot_columns(rows, cols))
+        for i, (h, cols) in enumerate(zip(self.handles, self._cols, strict=True)):
+            ys = plot_columns(rows, cols)
+            r = y_range(ys)
+            if r is not None and r != self._ranges[i]:
+                self._ranges[i] = r
+                h.scales = {"x": uplot.Scale(time=False, auto=True),
+                            "y": uplot.Scale(auto=False, range=r)}
+            h.data = (x, *ys)
         self.updates += 1
+
+
+def y_range(ys: list[np.ndarray]) -> tuple[float, float] | None:
+    """The y range of one plot: its finite values padded by 5 % (a constant one by 10 % of its
+    size, at least 0.1), outward to a round step (a tenth of the span's decade, halved), so that
+    values moving inside it do not change it. None when nothing in the window is finite."""
+    vals = np.concatenate([y[np.isfinite(y)] for y in ys]) if ys else np.zeros(0)
+    if not len(vals):
+        return None
+    lo, hi = float(vals.min()), float(vals.max())
+    span = hi - lo
+    pad = 0.05 * span if span > 0.0 else max(0.1 * abs(hi), 0.1)
+    lo, hi = lo - pad, hi + pad
+    step = 10.0 ** np.floor(np.log10(hi - lo)) / 2.0
+    return (float(np.floor(lo / step) * step), float(np.ceil(hi / step) * step))
 
 
 def plot_columns(rows: np.ndarray, cols: list[int]) -> list[np.ndarray]:

@@ -180,3 +180,18 @@ def test_a_series_without_any_valid_value_does_not_blank_the_set_point():
     assert np.isfinite(d).sum() == 1 and d[3] == 0.9
     alone = plot_columns(rows, [THRUST])[0]  # nothing to copy: absent, all NaN
     assert np.all(np.isnan(alone))
+
+
+def test_the_y_range_is_set_from_the_valid_values_and_changes_only_in_steps():
+    """uplot's own auto-range blanks a plot whose first sample in view is NaN (seen in chromium):
+    the range is computed here from the finite values, rounded outward."""
+    from web.plots import y_range
+
+    d = np.array([np.nan, np.nan, 0.93, 1.02, 1.07])
+    lo, hi = y_range([d, np.full(5, 1.0)])
+    assert lo < 0.93 and hi > 1.07 and hi - lo < 0.5
+    assert y_range([d + 0.01, np.full(5, 1.0)]) == (lo, hi)  # a small move: the same range
+    assert y_range([np.full(3, np.nan)]) is None  # nothing valid: the last range stays
+    c_lo, c_hi = y_range([np.full(4, 0.3)])  # a constant: padded around it
+    assert c_lo < 0.3 < c_hi
+    assert y_range([np.array([np.inf, 2.0])]) == y_range([np.array([2.0])])
