@@ -38,8 +38,8 @@ test: $(STAMP) chromium
 ifeq ($(WORKERS),0)
 	$(PY) -m pytest $(PYTEST_ARGS)
 else
-	$(PY) -m pytest -n $(WORKERS) --dist loadfile -m "not alone" $(PYTEST_ARGS)
-	$(PY) -m pytest -m alone $(PYTEST_ARGS)
+	$(PY) -m pytest -n $(WORKERS) --dist loadfile -m "not alone" --durations=25 $(PYTEST_ARGS)
+	$(PY) -m pytest -m alone --durations=11 $(PYTEST_ARGS)
 endif
 
 sim: $(STAMP)

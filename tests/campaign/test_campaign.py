@@ -23,8 +23,9 @@ from groundstation.config import load_scenario
 pytestmark = [pytest.mark.slow, pytest.mark.timeout(900)]
 
 ROOT = Path(__file__).resolve().parents[2]
+# the engine is under test, not the flight: no latency excitation before engage (3.5 s more each)
 SHORT = ('set = ["flight.follow_time_s=3", "flight.settle_s=0.5", "camera.width_px=160", '
-         '"camera.height_px=120"]\n')
+         '"camera.height_px=120", "flight.excite_before_engage=false"]\n')
 
 
 def _spec(tmp_path: Path, axes: str, name: str = "t") -> Path:

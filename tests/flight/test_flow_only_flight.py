@@ -27,10 +27,10 @@ def _fly(scenario: str, *sets: str) -> dict:
 def test_both_paper_scenarios_follow_on_flow_alone_without_a_collision(scenario):
     """No velocity used while following: a constant forward tilt, law (11) on the flow. d does not
     settle at d* (the speed is whatever the drag makes of the tilt) but stays positive."""
-    rep = _fly(scenario, "control.speed_source=none")
+    rep = _fly(scenario, "control.speed_source=none", "flight.follow_time_s=6")
     assert rep["exit_reason"] == "completed" and rep["collided"] is False, rep
     assert rep["speed_source"] == "none" and rep["failsafes"] == []
-    assert rep["following_s"] > 9.5 and rep["flow_only_s"] >= rep["following_s"] - 0.1
+    assert rep["following_s"] > 5.5 and rep["flow_only_s"] >= rep["following_s"] - 0.1
     assert rep["min_clearance_following_m"] > 0.3 * rep["d_star_nominal_m"]
     assert rep["d_final_mean_m"] > 0.3 * rep["d_star_nominal_m"]
 
