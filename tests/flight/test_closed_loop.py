@@ -85,16 +85,6 @@ def test_flight_log_is_complete_and_readable(paper_experiment, tmp_path):
     assert all(p.stat().st_size > 10000 for p in figs)
 
 
-def test_paper_simulation_follows_the_slope():
-    """paper-sim: slope estimated, d* = 5 m: no collision, within 5 % of d*, clearance ≥ 0.5 d*."""
-    cfg, rep, run, sim = _fly("paper-sim")
-    close_run(run, sim)
-    assert rep["collided"] is False and rep["exit_reason"] == ExitReason.COMPLETED.value, rep
-    d_star = cfg.control.v_star_mps / cfg.control.omega_star
-    assert abs(rep["d_final_mean_m"] - d_star) <= 0.05 * d_star, rep
-    assert rep["min_clearance_following_m"] >= 0.5 * d_star
-
-
 def test_video_cut_triggers_the_failsafe_and_the_vehicle_lands():
     cfg, rep, run, sim = _fly("video-dropout")
     close_run(run, sim)

@@ -1,0 +1,22 @@
+"""paper-sim in closed loop (lockstep), in a file of its own: the longest flight of the suite
+(about 100 s), so that `make test`'s per-file distribution can give it a worker of its own."""
+
+from __future__ import annotations
+
+import pytest
+
+from groundstation.cli.session import close_run
+from groundstation.flight.types import ExitReason
+from tests.flight.test_closed_loop import _fly
+
+pytestmark = pytest.mark.slow
+
+
+def test_paper_simulation_follows_the_slope():
+    """paper-sim: slope estimated, d* = 5 m: no collision, within 5 % of d*, clearance ≥ 0.5 d*."""
+    cfg, rep, run, sim = _fly("paper-sim")
+    close_run(run, sim)
+    assert rep["collided"] is False and rep["exit_reason"] == ExitReason.COMPLETED.value, rep
+    d_star = cfg.control.v_star_mps / cfg.control.omega_star
+    assert abs(rep["d_final_mean_m"] - d_star) <= 0.05 * d_star, rep
+    assert rep["min_clearance_following_m"] >= 0.5 * d_star
