@@ -158,6 +158,16 @@ def attitude_from_thrust_vector(u_ned: ArrayLike, yaw_rad: float) -> tuple[Arr, 
     return rot_to_quat(np.column_stack([x_b, y_b, z_b])), T
 
 
+def travel_axes(R_ned_t: Arr, course_ned: ArrayLike) -> tuple[Arr, Arr, Arr]:
+    """(forward, lateral, normal) unit axes of the plane: the course projected on the plane of
+    normal ``R_ned_t[:, 2]`` (its first column when the course is along the normal)."""
+    x_t, z_t = R_ned_t[:, 0], R_ned_t[:, 2]
+    course = np.asarray(course_ned, dtype=float)
+    fwd = course - (course @ z_t) * z_t
+    fwd = normalize(fwd) if np.linalg.norm(fwd) > 1e-6 else x_t
+    return fwd, np.cross(z_t, fwd), z_t
+
+
 @dataclass(frozen=True)
 class ControllerState:
     """Integrators of the velocity loops (travel, lateral), m/s² of command."""
@@ -185,12 +195,7 @@ class TerrainFollowingController:
         """Unlimited thrust vector u (NED, N) for the current input; advances the integrators."""
         c = self.config
         R_t = np.asarray(inp.R_ned_t, dtype=float)
-        x_t, z_t = R_t[:, 0], R_t[:, 2]
-        # direction of travel on the plane: the course projected on it
-        course = np.asarray(ref.course_ned, dtype=float)
-        fwd = course - (course @ z_t) * z_t
-        fwd = normalize(fwd) if np.linalg.norm(fwd) > 1e-6 else x_t
-        lat = np.cross(z_t, fwd)
+        fwd, lat, z_t = travel_axes(R_t, ref.course_ned)
         v = np.asarray(inp.v_ned, dtype=float)
         e_x = float(v @ fwd) - abs(ref.v_star_mps)
         e_y = float(v @ lat)
@@ -219,11 +224,7 @@ class TerrainFollowingController:
         stay where they are."""
         c = self.config
         R_t = np.asarray(inp.R_ned_t, dtype=float)
-        x_t, z_t = R_t[:, 0], R_t[:, 2]
-        course = np.asarray(ref.course_ned, dtype=float)
-        fwd = course - (course @ z_t) * z_t
-        fwd = normalize(fwd) if np.linalg.norm(fwd) > 1e-6 else x_t
-        lat = np.cross(z_t, fwd)
+        fwd, lat, z_t = travel_axes(R_t, ref.course_ned)
         w_ned = R_t @ np.asarray(inp.w_t, dtype=float)
         w_xt, w_yt, w_zt = float(w_ned @ fwd), float(w_ned @ lat), float(w_ned @ z_t)
         g_dir = inp.hover_thrust_n / c.mass_kg
