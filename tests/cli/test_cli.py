@@ -29,6 +29,9 @@ def _free_port(kind: int = socket.SOCK_DGRAM) -> int:
 #: these tests are about the command line, not the failsafes' timing: the world or simulator process
 #: on two busy cores (the other test worker beside it) stalls for half a second now and then
 _TOLERANT = ("--set", "failsafe.telemetry_stale_s=2.0", "--set", "failsafe.video_stale_s=1.5")
+# the plan's latency excitation before engage (~3.5 s of hover) is tested in
+# tests/flight/test_latency_excitation.py; these flights test the command line
+_NO_EXCITE = ("--set", "flight.excite_before_engage=false")
 
 
 def _gs(*args: str, **kw) -> subprocess.Popen:
@@ -49,7 +52,7 @@ def test_fly_a_plan_against_the_world_command(tmp_path):
         fly = subprocess.run(
             [sys.executable, "-m", "groundstation.cli", "fly", "--vehicle", f"udpout:127.0.0.1:{mav}",
              "--video", f"http://127.0.0.1:{vid}/video.mjpg", "--plan", "auto", "--no-web",
-             "--set", "flight.follow_time_s=10", *_TOLERANT, "--report", str(report),
+             "--set", "flight.follow_time_s=10", *_TOLERANT, *_NO_EXCITE, "--report", str(report),
              "--log-dir", str(tmp_path)],
             cwd=ROOT, capture_output=True, text=True, timeout=240)
         out = fly.stdout + fly.stderr
@@ -122,7 +125,7 @@ def test_ctrl_c_mid_flight_stops_in_order(tmp_path):
     """Ctrl-C at the terminal (SIGINT to the whole foreground process group) reaches the ground
     station only: it ends the flight as interrupted (exit 130), prints its summary, and stops the
     video, the link and then the simulator's process -- which must not have died first."""
-    sim = _gs("sim", "--scenario", "flat", "--headless", *_TOLERANT, "--log-dir", str(tmp_path),
+    sim = _gs("sim", "--scenario", "flat", "--headless", *_TOLERANT, *_NO_EXCITE, "--log-dir", str(tmp_path),
               start_new_session=True)
     try:
         folder = _wait_following(tmp_path)
@@ -145,7 +148,7 @@ def test_kill_9_mid_flight_leaves_a_readable_log(tmp_path):
 
     from groundstation.logs.recorder import read_frames, read_signals
 
-    sim = _gs("sim", "--scenario", "flat", "--headless", *_TOLERANT, "--log-dir", str(tmp_path),
+    sim = _gs("sim", "--scenario", "flat", "--headless", *_TOLERANT, *_NO_EXCITE, "--log-dir", str(tmp_path),
               "--web", "127.0.0.1:0", start_new_session=True)
     try:
         folder = _wait_following(tmp_path)

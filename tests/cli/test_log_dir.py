@@ -87,7 +87,8 @@ def _small_files(limit_b: int):
 def test_disk_full_mid_flight_the_flight_goes_on_and_the_loss_shows(tmp_path):
     logs, report = tmp_path / "logs", tmp_path / "report.json"
     p = _gs("sim", "--scenario", "flat", "--lockstep", "--log-dir", str(logs), "--report", str(report),
-            "--set", "flight.follow_time_s=5", "--set", f"web.token={TOKEN}",
+            "--set", "flight.follow_time_s=5", "--set", "flight.excite_before_engage=false",
+            "--set", f"web.token={TOKEN}",
             timeout_s=600.0, preexec_fn=_small_files(300_000))
     out = p.stdout + p.stderr
     assert "Traceback" not in out

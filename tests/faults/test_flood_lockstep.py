@@ -18,7 +18,7 @@ pytestmark = pytest.mark.slow
 
 
 def test_a_lockstep_flight_through_a_flood_of_mutated_frames_completes():
-    cfg = load_scenario("flat", ["flight.follow_time_s=1.0"])
+    cfg = load_scenario("flat", ["flight.follow_time_s=1.0", "flight.excite_before_engage=false"])
     ends: list[MutatingEnd] = []
 
     def via(link, video):

@@ -19,8 +19,14 @@ from groundstation.flight.types import ExitReason
 pytestmark = pytest.mark.slow
 
 
-def _fly(name, overrides=(), log_dir=None, on_tick=None, duration_s=None):
-    cfg = load_scenario(name, list(overrides))
+# The plan's latency excitation before engage (issue 13 §6, on by default) adds ~3.5 s to every
+# flight; it flies in the paper-experiment flight below (and tests/flight/test_latency_excitation.py),
+# the others test something else and leave it out.
+NO_EXCITE = "flight.excite_before_engage=false"
+
+
+def _fly(name, overrides=(), log_dir=None, on_tick=None, duration_s=None, excite=False):
+    cfg = load_scenario(name, ([] if excite else [NO_EXCITE]) + list(overrides))
     rep, run, sim = fly_sim(cfg, lockstep=True, log_dir=log_dir, on_tick=on_tick, duration_s=duration_s)
     return cfg, rep, run, sim
 
@@ -28,7 +34,7 @@ def _fly(name, overrides=(), log_dir=None, on_tick=None, duration_s=None):
 @pytest.fixture(scope="module")
 def paper_experiment(tmp_path_factory):
     log = tmp_path_factory.mktemp("pe") / "log"
-    cfg, rep, run, sim = _fly("paper-experiment", log_dir=log)
+    cfg, rep, run, sim = _fly("paper-experiment", log_dir=log, excite=True)
     close_run(run, sim)
     return cfg, rep, log
 
@@ -106,13 +112,15 @@ def _t0(run) -> float:
 
 
 def test_pilot_mode_switch_stops_commanding_within_one_telemetry_period():
-    t_switch = 25.0
+    t_switch = 15.0  # world time, mid-follow (following from ~5 s)
     ev = f'[{{t_s = {t_switch}, kind = "mode", value = "ALT_HOLD"}}]'
     cfg, rep, run, sim = _fly("flat", [f"sim.pilot_events={ev}", "flight.follow_time_s=30"], duration_s=35.0)
     try:
         sup = run.app.supervisor
         fs = [f for f in sup.failsafes if f.kind is FailsafeKind.PILOT_OVERRIDE]
         assert fs, rep["failsafes"]
+        # the switch came while following
+        assert any(tr.new is FlightState.FOLLOWING and tr.t_s < fs[0].t_s for tr in run.app.fsm.transitions)
         detected = fs[0].t_s - _t0(run)
         # the vehicle reports the mode in its next heartbeat (1 Hz): detected within one period
         assert t_switch <= detected <= t_switch + 1.0 + 0.1
@@ -131,8 +139,8 @@ def test_pilot_mode_switch_stops_commanding_within_one_telemetry_period():
 def test_link_loss_is_a_failsafe():
     from groundstation.cli.session import start_sim_flight
 
-    t_cut = 20.0
-    cfg = load_scenario("flat", ["flight.follow_time_s=20"])
+    t_cut = 14.0  # world time, mid-follow (following from ~5 s)
+    cfg = load_scenario("flat", ["flight.follow_time_s=20", NO_EXCITE])
     run, sim = start_sim_flight(cfg, lockstep=True)
 
     def cut(app):
@@ -144,6 +152,7 @@ def test_link_loss_is_a_failsafe():
         run.run_lockstep(40.0)
         fs = [f for f in run.app.supervisor.failsafes if f.kind is FailsafeKind.LINK_LOST]
         assert fs, run.app.supervisor.failsafes
+        assert any(tr.new is FlightState.FOLLOWING and tr.t_s < fs[0].t_s for tr in run.app.fsm.transitions)
         assert fs[0].t_s - _t0(run) - t_cut <= cfg.failsafe.link_lost_s + 0.2
         assert run.app.fsm.state is FlightState.ABORTED
     finally:

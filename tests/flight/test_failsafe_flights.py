@@ -91,7 +91,10 @@ class Flown:
 
 
 def _fly(case: Case) -> Flown:
-    cfg = load_scenario("flat", ["sim.camera.dropouts=[]", *case.overrides])
+    # without the plan's latency excitation before engage (~3.5 s a flight; its own tests:
+    # tests/flight/test_latency_excitation.py)
+    cfg = load_scenario("flat", ["sim.camera.dropouts=[]", "flight.excite_before_engage=false",
+                                 *case.overrides])
     run, sim = start_sim_flight(cfg, lockstep=True)
     tap = WireTap(run.app.link)
     flown = Flown(case, run.app, tap)
