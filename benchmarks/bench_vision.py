@@ -1,12 +1,17 @@
 """Vision benchmarks: flow accuracy against truth, fast rotation, slope, and cost per frame.
 
-    .venv/bin/python benchmarks/bench_vision.py [--quick] [--section accuracy|rotation|slope|cost]
+    .venv/bin/python benchmarks/bench_vision.py [--quick] [--section accuracy|rotation|slope|cost|
+        derotation_cost] [--set fuse_attitude=false ...]
 
 Renders the simulator's textured terrain (drivers.sim.render) with sensor noise, runs the flow
 front-end and the terrain estimator as the flight does (video latency 80 ms, IMU and attitude 15 Hz,
 velocity 10 Hz), and prints tables of the measured numbers. Targets (issue 5): w_x, w_z median error
 <= 1 %, p95 <= 2.5 %; <= 1 % during 200 °/s rotation; slope error <= 0.5° median on the 14° ramp at
 omega* = 0.1 1/s; front-end + estimator <= 1.15x the bare calcOpticalFlowPyrLK call per frame.
+Issue 13 §2: median <= 1 %, p95 <= 2.5 % in every noisy row, swings included, at <= 1.25x the
+per-frame cost of the Hermite de-rotation (``derotation_cost``). ``--set`` overrides front-end
+parameters in the accuracy and rotation sections (``--set fuse_attitude=false``: the Hermite
+curve of before).
 """
 
 from __future__ import annotations
@@ -25,6 +30,12 @@ from groundstation.core.window import visible_cap_points
 from tests.vision.scenes import Motion, flat_scene, paper_camera, ramp_scene
 
 TH0 = np.radians(20.0)
+_SET: dict[str, object] = {}
+"""front-end parameters from --set"""
+
+
+def _params(**kw: object) -> FrontEndParams:
+    return FrontEndParams(**{**kw, **_SET})  # type: ignore[arg-type]
 
 
 def _course_errors(recs, skip=3):
@@ -66,7 +77,7 @@ def _accuracy_row(label: str, sens: Sensors, scene, W: int, H: int, d: float, v:
                   n: int) -> None:
     motion = Motion(np.array([0.0, 0.0, -d]), v * np.array([np.cos(0.5), np.sin(0.5), 0.0]),
                     amp_rad=(0.06, 0.05, 0.15), freq_hz=(0.7, 0.5, 0.3))
-    recs = fly(scene, motion, n / 25.0, sensors=sens, seed=int(10 * d + 100 * v))
+    recs = fly(scene, motion, n / 25.0, sensors=sens, params=_params(), seed=int(10 * d + 100 * v))
     m, e = _course_errors(recs)
     cells = [np.median(m[:, 0]), np.percentile(m[:, 0], 95), np.median(m[:, 2]),
              np.percentile(m[:, 2], 95)]
@@ -97,10 +108,10 @@ def rotation(quick: bool) -> None:
          Motion(np.array([0, 0, -1.0]), np.array([0.3, 0, 0]), amp_rad=(A, 0.5 * A, 0.0),
                 freq_hz=(rate / (2 * np.pi * A), 0.9 * rate / (2 * np.pi * A), 0.1)), 50.0),
     ]
-    plain = FrontEndParams(predict_rotation=False, predict_translation=False, adaptive_levels=False,
-                           fb_check=False)
+    plain = _params(predict_rotation=False, predict_translation=False, adaptive_levels=False,
+                    fb_check=False)
     for name, motion, att_hz in cases:
-        for label, params in (("", FrontEndParams()), (" plain LK", plain)):
+        for label, params in (("", _params()), (" plain LK", plain)):
             if att_hz != 15.0 and label:
                 continue
             recs = fly(scene, motion, n / 25.0, sensors=Sensors(imu_hz=att_hz), params=params,
@@ -201,12 +212,62 @@ def cost(quick: bool) -> None:
               f"{np.median(levels):6.0f}")
 
 
+def derotation_cost(quick: bool) -> None:
+    """Per-frame time of the front-end with the Hermite de-rotation, the fused attitude fit and
+    the fit plus the image refinement, on the same frames and the same noisy history (issue 13)."""
+    cv2.setNumThreads(1)
+    print("\n== De-rotation cost per frame, one OpenCV thread, medians of interleaved runs (ms) ==")
+    print("hermite = fuse_attitude off (before issue 13 §2); fused = the default; + refine = "
+          "refine_rotation on")
+    print(f"{'image':>8} {'hermite':>8} {'fused':>8} {'+refine':>8} {'fused/hermite':>13} "
+          f"{'+refine/hermite':>15}")
+    from vision_harness import Sensors, telemetry  # type: ignore[import-not-found]
+
+    variants = (FrontEndParams(fuse_attitude=False), FrontEndParams(fuse_attitude=True),
+                FrontEndParams(fuse_attitude=True, refine_rotation=True))
+    reps = 2 if quick else 5
+    for W, H in ((320, 240), (640, 480)):
+        scene = flat_scene(paper_camera(W, H), noise_std=3.0)
+        motion = Motion(np.array([0.0, 0.0, -5.0]), np.array([0.3, 0.2, 0.0]),
+                        amp_rad=(0.06, 0.05, 0.15))
+        n = 40
+        imgs = [scene.render(motion, k / 25.0) for k in range(n)]
+        tel = sorted(telemetry(motion, -1.0, n / 25.0 + 1.0, Sensors(), np.random.default_rng(0)),
+                     key=lambda e: e[0])
+        times: list[list[float]] = [[] for _ in variants]
+        for _ in range(reps):
+            fes = [FlowFrontEnd(p, scene.camera) for p in variants]
+            est = TerrainEstimator()
+            j = 0
+            for k in range(n):
+                tc = k / 25.0
+                while j < len(tel) and tel[j][0] <= tc + 0.08:
+                    (est.add_attitude, est.add_imu, est.add_velocity)[tel[j][1]](tel[j][2])
+                    j += 1
+                order = [(k + i) % len(fes) for i in range(len(fes))]  # interleaved
+                for i in order:
+                    t = time.perf_counter()
+                    fes[i].process(imgs[k], tc, est.history)
+                    if k > 2:
+                        times[i].append(time.perf_counter() - t)
+        h, f, r = (1e3 * float(np.median(x)) for x in times)
+        print(f"{W}x{H:<4} {h:8.2f} {f:8.2f} {r:8.2f} {f / h:13.2f} {r / h:15.2f}")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="fewer frames")
-    ap.add_argument("--section", choices=["accuracy", "rotation", "slope", "cost"], action="append")
+    ap.add_argument("--section", choices=["accuracy", "rotation", "slope", "cost",
+                                          "derotation_cost"], action="append")
+    ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                    help="a front-end parameter for the accuracy and rotation sections")
     args = ap.parse_args()
-    sections = args.section or ["accuracy", "rotation", "slope", "cost"]
+    for kv in args.set:
+        key, _, val = kv.partition("=")
+        default = getattr(FrontEndParams(), key)
+        _SET[key] = (val.lower() in ("1", "true", "yes")) if isinstance(default, bool) else (
+            type(default)(val))
+    sections = args.section or ["accuracy", "rotation", "slope", "cost", "derotation_cost"]
     for s in sections:
         globals()[s](args.quick)
 

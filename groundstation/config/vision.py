@@ -84,6 +84,18 @@ class FrontEndConfig:
     min_points: int = param(24, lo=6, hi=4096, doc="fewest inliers for a window result")
     max_dt_s: float = param(0.25, lo=0.01, hi=5.0, unit="s",
                             doc="frames further apart are not paired")
+    fuse_attitude: bool = param(True, doc="the frame pair's rotation from one fit of every attitude "
+                                          "and gyro sample around it (else the Hermite curve; a log "
+                                          "recorded before this key replays without)")
+    gyro_sigma_rad_s: float = param(0.003, lo=1e-6, hi=1.0, unit="rad/s",
+                                    doc="white noise of a body-rate sample, for that fit")
+    attitude_walk_rad_rthz: float = param(1e-4, lo=1e-7, hi=1.0, unit="rad/sqrt(s)",
+                                          doc="random walk of the attitude's error, for that fit")
+    refine_rotation: bool = param(False, doc="fit the rotation the attitude missed jointly with "
+                                             "the flow on the main window (issue 13: no gain at "
+                                             "theta0 = 20 deg)")
+    rotation_prior_sigma_rad_s: float = param(0.001, lo=1e-6, hi=1.0, unit="rad/s",
+                                              doc="prior std of that missed rate")
     huber_k: float = param(1.5, lo=0.5, hi=10.0)
     reject_k: float = param(4.0, lo=1.0, hi=20.0)
     irls_iterations: int = param(3, lo=1, hi=20, doc="robust re-weighting passes of the fits")
@@ -112,7 +124,11 @@ class FrontEndConfig:
             max_dt_s=self.max_dt_s, huber_k=self.huber_k, reject_k=self.reject_k,
             irls_iterations=self.irls_iterations, min_contrast=self.min_contrast,
             frozen_ratio=self.frozen_ratio, frozen_speed_margin_mps=self.frozen_speed_margin_mps,
-            frozen_min_expected_px=self.frozen_min_expected_px)
+            frozen_min_expected_px=self.frozen_min_expected_px, fuse_attitude=self.fuse_attitude,
+            gyro_sigma_rad_s=self.gyro_sigma_rad_s,
+            attitude_walk_rad_rthz=self.attitude_walk_rad_rthz,
+            refine_rotation=self.refine_rotation,
+            rotation_prior_sigma_rad_s=self.rotation_prior_sigma_rad_s)
 
 
 @dataclass(frozen=True)

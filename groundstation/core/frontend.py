@@ -5,14 +5,18 @@ For each new frame (time of capture passed in) and the previous one:
 1. N points uniform in area on the cap of half-angle theta0 around each window axis (by default the
    inertial vertical seen in the body frame at the first capture, ``eta = R(t0)ᵀ e3``; more axes
    tilted towards the course for the slope), projected through the calibrated camera;
-2. their positions in the second frame predicted from the exact relative rotation between the two
-   capture times (interpolated attitude history) plus the previous translational flow, and tracked
-   with ``cv2.calcOpticalFlowPyrLK`` started there (``OPTFLOW_USE_INITIAL_FLOW``);
+2. their positions in the second frame predicted from the relative rotation between the two
+   capture times (one fit of every attitude and gyro sample around them,
+   :mod:`groundstation.core.attitude_fit`; the history's Hermite curve with ``fuse_attitude`` off)
+   plus the previous translational flow, and tracked with ``cv2.calcOpticalFlowPyrLK`` started
+   there (``OPTFLOW_USE_INITIAL_FLOW``);
 3. a forward-backward check: the worst-matched tracked points (``fb_fraction`` of them, ranked
    by LK's patch error) are tracked back from the inverse prediction and kept when they return
    within ``fb_max_px`` of where they started;
 4. conversion to the sphere and de-rotation by the relative rotation (``derotate_discrete``: both
-   observations in the mid-rotation body frame, no Omega×p linearisation);
+   observations in the mid-rotation body frame, no Omega×p linearisation); with
+   ``refine_rotation`` the rate the attitude missed is fitted jointly with the flow on the main
+   window (:mod:`groundstation.core.rotation_refine`) and removed;
 5. the fits (:mod:`groundstation.core.windowfit`): per window the robust point-wise fit of eq. (7)
    and the paper's window average (eq. 10) with the gain tensor; over all windows the full planar
    flow matrix M = V nᵀ (the estimator's measurement: it holds the slope independently of the
@@ -38,6 +42,7 @@ from groundstation.core.frontend_params import FrontEndParams
 from groundstation.core.history import AttitudeHistory
 from groundstation.core.measurement import FlowMeasurement, FrontEndStatus
 from groundstation.core.pointfit import kabsch, translational_flow
+from groundstation.core.rotation_refine import refine_rotation
 from groundstation.core.window import cap_points_local
 from groundstation.core.windowfit import fit_windows
 
@@ -57,6 +62,8 @@ class FrontEndStats:
     last_levels: int = 0
     last_prediction_error_px: float = float("nan")
     """90th percentile of |tracked - predicted| of the last pair"""
+    last_rotation_correction_rad_s: Arr = field(default_factory=lambda: np.zeros(3))
+    """the rate the image refinement added to the attitude's (``refine_rotation``), mid frame"""
 
 
 @dataclass(frozen=True, eq=False)
@@ -166,11 +173,11 @@ class FlowFrontEnd:
             self._x_prev_ned = None
             self._set(FrontEndStatus.GAP)
             return None
-        R0 = history.R_ned_frd(prev.t_s)
-        R1 = history.R_ned_frd(t1)
-        if R0 is None or R1 is None:
+        pair = self._attitudes(history, prev.t_s, t1)
+        if pair is None:
             self._set(FrontEndStatus.NO_ATTITUDE)
             return None
+        R0, R1 = pair
         meas = self._measure(prev, new, R0, R1, v_ned, window_axis_ned, course_ned, d_bound_m)
         if meas is None and self.status is FrontEndStatus.FROZEN:
             self._freeze(new)
@@ -197,11 +204,11 @@ class FlowFrontEnd:
         still = np.array_equal(new.image, last.image)
         if not still:
             dt = new.t_s - last.t_s
-            R0, R1 = history.R_ned_frd(last.t_s), history.R_ned_frd(new.t_s)
-            if not 0.0 < dt <= self.params.max_dt_s or R0 is None or R1 is None:
+            pair = self._attitudes(history, last.t_s, new.t_s)
+            if not 0.0 < dt <= self.params.max_dt_s or pair is None:
                 still = True
             else:
-                self._measure(last, new, R0, R1, v_ned, axis_ned, course_ned, d_bound_m)
+                self._measure(last, new, *pair, v_ned, axis_ned, course_ned, d_bound_m)
                 still = self.status is FrontEndStatus.FROZEN
         if not still:
             self._last = None
@@ -210,6 +217,11 @@ class FlowFrontEnd:
 
     # --- internals
     # ---------------------------------------------------------------------------------
+
+    def _attitudes(self, history: AttitudeHistory, t0: float, t1: float) -> tuple[Arr, Arr] | None:
+        p = self.params
+        return history.pair(t0, t1, fused=p.fuse_attitude, gyro_sigma_rad_s=p.gyro_sigma_rad_s,
+                            attitude_walk_rad_rthz=p.attitude_walk_rad_rthz)
 
     def _axes(self, R0: Arr, axis_ned: ArrayLike | None, course_ned: ArrayLike | None) -> list[Arr]:
         main = E3.copy() if axis_ned is None else normalize(axis_ned)
@@ -338,6 +350,14 @@ class FlowFrontEnd:
             return None
         P0_good = P0[gi]
         Pm, Fm, Rm = derotate_discrete(P0_good, P1_good, R0, R1, dt)
+        if p.refine_rotation:  # the rotation the attitude missed, from the main window's points
+            main = wid[gi] == 0
+            ref = refine_rotation(Pm[main], Fm[main], Rm.T @ axes[0], p.rotation_prior_sigma_rad_s,
+                                  huber_k=p.huber_k, reject_k=p.reject_k,
+                                  iterations=p.irls_iterations)
+            if ref is not None:
+                Fm = Fm - np.cross(Pm, ref.delta_omega_frd)
+                self.stats.last_rotation_correction_rad_s = ref.delta_omega_frd
         omega_img = so3_log(kabsch(P1_good, P0_good)) / dt
         omega_hist = so3_log(R01) / dt
         # 5. fits per window, the flow matrix, the plane normal (core.windowfit)

@@ -65,6 +65,18 @@ class FrontEndParams:
     """the velocity's part of the prediction counts only the speed beyond this (its noise: a
     vehicle standing on the ground reads a few cm/s)"""
     """frames further apart than this are not paired"""
+    fuse_attitude: bool = True
+    """the frame pair's rotation from one fit of every attitude and gyro sample around it
+    (:mod:`groundstation.core.attitude_fit`) instead of the history's Hermite curve"""
+    gyro_sigma_rad_s: float = 0.003
+    """white noise of a body-rate sample (ATTITUDE rates, IMU gyro), for that fit"""
+    attitude_walk_rad_rthz: float = 1e-4
+    """random walk of the attitude's error (its relative precision between samples)"""
+    refine_rotation: bool = False
+    """fit the rotation the attitude missed jointly with the translational flow on the main
+    window's points (:mod:`groundstation.core.rotation_refine`) and remove it from the flow"""
+    rotation_prior_sigma_rad_s: float = 0.001
+    """prior standard deviation of that missed rate (the attitude's frame-to-frame error)"""
     huber_k: float = 1.5
     reject_k: float = 4.0
     irls_iterations: int = 3

@@ -13,6 +13,8 @@ cubic Hermite curve in the tangent space at R_k that matches both attitudes *and
 third-order for a smoothly varying one; plain slerp (``method="slerp"``) is the first-order
 fallback.
 Beyond the newest sample the attitude is extrapolated at the last rate for ``max_extrapolation_s``.
+:meth:`AttitudeHistory.pair` gives the two attitudes of a frame pair, optionally from one fit of
+all the attitude and gyro samples around them (:mod:`groundstation.core.attitude_fit`).
 """
 
 from __future__ import annotations
@@ -24,6 +26,7 @@ from typing import Literal
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from groundstation.core.attitude_fit import fit_rotation_curve
 from groundstation.core.frames import quat_to_rot, rot_to_quat, skew, so3_exp, so3_log
 from groundstation.core.types import AttitudeSample, ImuSample
 
@@ -204,6 +207,44 @@ class AttitudeHistory:
         if R0 is None or R1 is None:
             return None
         return R0.T @ R1
+
+    def pair(self, t0_s: float, t1_s: float, *, fused: bool = False,
+             gyro_sigma_rad_s: float = 0.003,
+             attitude_walk_rad_rthz: float = 1e-4) -> tuple[Arr, Arr] | None:
+        """The attitudes at two frame captures ``t0_s < t1_s`` (None outside the coverage).
+
+        ``fused=False``: :meth:`R_ned_frd` at each. ``fused=True``: both from one fit of every
+        attitude and gyro sample around them (:func:`groundstation.core.attitude_fit
+        .fit_rotation_curve`, weighted by the gyro's white noise and the attitude's random walk);
+        more than half a sample period past the newest sample, the Hermite curve's constant-rate
+        extrapolation instead.
+        """
+        loc0, loc1 = self._locate(float(t0_s)), self._locate(float(t1_s))
+        if loc0 is None or loc1 is None:
+            return None
+        if not fused:
+            R0, R1 = self.R_ned_frd(t0_s), self.R_ned_frd(t1_s)
+            assert R0 is not None and R1 is not None
+            return R0, R1
+        k0, k1 = loc0[0], loc1[0]
+        ts = self._t
+        lo, hi = k0, min(k1 + 1, len(ts) - 1)
+        if lo > 0 and ts[lo] - ts[lo - 1] <= self.max_gap_s:
+            lo -= 1
+        if hi + 1 < len(ts) and ts[hi + 1] - ts[hi] <= self.max_gap_s:
+            hi += 1
+        # beyond the newest sample only briefly: the polynomial is no model to extrapolate far
+        if hi - lo < 1 or t1_s > ts[hi] + 0.5 * (ts[hi] - ts[lo]) / (hi - lo):
+            return self.pair(t0_s, t1_s)
+        nodes = self._nodes[lo:hi + 1]
+        g0 = bisect.bisect_left(self._gyro_t, ts[lo])
+        g1 = bisect.bisect_right(self._gyro_t, ts[hi])
+        curve = fit_rotation_curve(
+            ts[lo:hi + 1], [n.R_ned_frd for n in nodes], [n.omega_frd for n in nodes], k0 - lo,
+            self._gyro_t[g0:g1], self._gyro[g0:g1], gyro_sigma_rad_s=gyro_sigma_rad_s,
+            attitude_walk_rad_rthz=attitude_walk_rad_rthz,
+            inner=(k0 - lo, min(k1 + 1, len(ts) - 1) - lo))
+        return curve.R_ned_frd(float(t0_s)), curve.R_ned_frd(float(t1_s))
 
     def gyro_frd(self, t_s: float) -> Arr | None:
         """IMU gyro reading linearly interpolated at ``t_s`` (None outside the gyro samples)."""

@@ -111,11 +111,15 @@ def _diff(a: Any, b: Any) -> float:
 def predates(folder: Path) -> list[str]:
     """Overrides that make a log recorded before a behaviour-changing key replay as it flew: a
     missing ``estimator.velocity_bias`` (issue 13) means the flight used the velocity as
-    measured."""
+    measured, a missing ``frontend.fuse_attitude`` (issue 13 §2) the history's Hermite curve for
+    the frame pair's rotation."""
     raw = read_toml(folder / "config.toml")
+    out = []
     if "velocity_bias" not in raw.get("estimator", {}):
-        return ["estimator.velocity_bias=false"]
-    return []
+        out.append("estimator.velocity_bias=false")
+    if "fuse_attitude" not in raw.get("frontend", {}):
+        out.append("frontend.fuse_attitude=false")
+    return out
 
 
 def replay(folder: str | Path, overrides: list[str] | None = None, cfg: Config | None = None) -> ReplayResult:
