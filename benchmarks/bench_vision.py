@@ -1,7 +1,7 @@
 """Vision benchmarks: flow accuracy against truth, fast rotation, slope, and cost per frame.
 
     .venv/bin/python benchmarks/bench_vision.py [--quick] [--section accuracy|rotation|slope|cost|
-        derotation_cost] [--set fuse_attitude=false ...]
+        derotation_cost] [--set fuse_attitude=true ...]
 
 Renders the simulator's textured terrain (drivers.sim.render) with sensor noise, runs the flow
 front-end and the terrain estimator as the flight does (video latency 80 ms, IMU and attitude 15 Hz,
@@ -10,8 +10,8 @@ velocity 10 Hz), and prints tables of the measured numbers. Targets (issue 5): w
 omega* = 0.1 1/s; front-end + estimator <= 1.15x the bare calcOpticalFlowPyrLK call per frame.
 Issue 13 §2: median <= 1 %, p95 <= 2.5 % in every noisy row, swings included, at <= 1.25x the
 per-frame cost of the Hermite de-rotation (``derotation_cost``). ``--set`` overrides front-end
-parameters in the accuracy and rotation sections (``--set fuse_attitude=false``: the Hermite
-curve of before).
+parameters in the accuracy and rotation sections (``--set fuse_attitude=true``: the fused
+attitude fit; off by default, the Hermite curve).
 """
 
 from __future__ import annotations
@@ -217,7 +217,7 @@ def derotation_cost(quick: bool) -> None:
     the fit plus the image refinement, on the same frames and the same noisy history (issue 13)."""
     cv2.setNumThreads(1)
     print("\n== De-rotation cost per frame, one OpenCV thread, medians of interleaved runs (ms) ==")
-    print("hermite = fuse_attitude off (before issue 13 §2); fused = the default; + refine = "
+    print("hermite = fuse_attitude off (the default); fused = fuse_attitude on; + refine = "
           "refine_rotation on")
     print(f"{'image':>8} {'hermite':>8} {'fused':>8} {'+refine':>8} {'fused/hermite':>13} "
           f"{'+refine/hermite':>15}")

@@ -84,9 +84,10 @@ class FrontEndConfig:
     min_points: int = param(24, lo=6, hi=4096, doc="fewest inliers for a window result")
     max_dt_s: float = param(0.25, lo=0.01, hi=5.0, unit="s",
                             doc="frames further apart are not paired")
-    fuse_attitude: bool = param(True, doc="the frame pair's rotation from one fit of every attitude "
-                                          "and gyro sample around it (else the Hermite curve; a log "
-                                          "recorded before this key replays without)")
+    fuse_attitude: bool = param(False, doc="the frame pair's rotation from one fit of every attitude "
+                                           "and gyro sample around it (else the Hermite curve): "
+                                           "w's error halves at 5 m, but it costs ~3.8 ms a frame "
+                                           "in flight here (README, flow accuracy)")
     gyro_sigma_rad_s: float = param(0.003, lo=1e-6, hi=1.0, unit="rad/s",
                                     doc="white noise of a body-rate sample, for that fit")
     attitude_walk_rad_rthz: float = param(1e-4, lo=1e-7, hi=1.0, unit="rad/sqrt(s)",

@@ -65,7 +65,7 @@ class FrontEndParams:
     """the velocity's part of the prediction counts only the speed beyond this (its noise: a
     vehicle standing on the ground reads a few cm/s)"""
     """frames further apart than this are not paired"""
-    fuse_attitude: bool = True
+    fuse_attitude: bool = False
     """the frame pair's rotation from one fit of every attitude and gyro sample around it
     (:mod:`groundstation.core.attitude_fit`) instead of the history's Hermite curve"""
     gyro_sigma_rad_s: float = 0.003

@@ -144,7 +144,8 @@ def test_frontend_refinement_removes_an_attitude_rate_error():
                                       motion.omega(t) + bad))
     errs, corr = {}, []
     for refine in (False, True):
-        fe = FlowFrontEnd(FrontEndParams(refine_rotation=refine, rotation_prior_sigma_rad_s=0.05),
+        fe = FlowFrontEnd(FrontEndParams(fuse_attitude=True, refine_rotation=refine,
+                                         rotation_prior_sigma_rad_s=0.05),
                           scene.camera)
         rng = np.random.default_rng(2)
         e = []
