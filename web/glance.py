@@ -1,6 +1,7 @@
 """At a glance (issue 14 §3): the block beside ABORT that never scrolls away. Height above the
 take-off point and the estimated clearance side by side, ground speed against the speed set-point,
-roll and pitch (a small attitude indicator), the link's quality (packet loss from the MAVLink
+roll and pitch (a small attitude indicator), the commanded thrust and tilt (only while a command is
+streamed), the link's quality (packet loss from the MAVLink
 sequence numbers, message rates against those requested, round trip) and the time since arming.
 
 A value that is not known or not valid is "—", never a number. :class:`LinkQuality` owns the
@@ -145,6 +146,17 @@ def link_text(q: LinkQualityView) -> str:
     return f"{loss} · {rates} · RTT <span data-testid='glance-rtt'>{rtt}</span>"
 
 
+def command_text(s: AppSnapshot) -> str:
+    """"command follow: thrust 13.2 N · tilt 4.1°"; the values "—" unless a command is streamed
+    (the snapshot's thrust and tilt are None then: not the last one sent, long after)."""
+    on = s.thrust_n is not None and s.tilt_deg is not None
+    mode = f" <small>({escape(s.command_mode.value)})</small>" if on else ""
+    thrust = _m(s.thrust_n, ".1f", "N")
+    tilt = ABSENT if s.tilt_deg is None or not math.isfinite(s.tilt_deg) else f"{s.tilt_deg:.1f}°"
+    return (f"command{mode}: thrust <span data-testid='glance-thrust'>{thrust}</span> · "
+            f"tilt <span data-testid='glance-tilt'>{tilt}</span>")
+
+
 def glance_html(s: AppSnapshot, q: LinkQualityView) -> str:
     """The block beside ABORT: state line, then the numbers an operator flies by."""
     colour = STATE_COLOUR.get(s.state, GREY)
@@ -171,4 +183,5 @@ def glance_html(s: AppSnapshot, q: LinkQualityView) -> str:
                f"{escape(s.video_latency_status or ABSENT)}</span>"
                + (f" · excitation {escape(s.excitation)}" if s.excitation else "") + "</div>")
     return (f"<div>{badge(s.state.value, colour)} {escape(mode)} {armed}{since}</div>{numbers}"
+            f"<div style='font-size:0.9em'>{command_text(s)}</div>"
             f"<div style='font-size:0.8em'>{link_text(q)}</div>{latency}")

@@ -23,7 +23,7 @@ from websockets.exceptions import InvalidStatus
 from groundstation.config.web import WebConfig
 from groundstation.flight.readiness import ON_GROUND
 from tests.web.headless import wait_for
-from web import Dashboard, camera, panels, start_dashboard
+from web import Dashboard, camera, glance, panels, start_dashboard
 from web.access import TOKEN_ENV
 from web.plots import D_STAR, D, History, T
 
@@ -84,6 +84,7 @@ def test_panels_render_a_live_snapshot(flight):
     if s.state in ON_GROUND:  # the estimator's d on the ground is not a clearance (issue 14 §2)
         assert not s.estimate.valid and s.estimate.invalid_reason == "on the ground"
         assert panels.ABSENT in est and s.thrust_n is None and s.tilt_deg is None
+        assert glance.command_text(s).count(panels.ABSENT) == 2  # nothing commanded, no number
         assert s.engage_ready and any(not c.ok for c in s.engage_ready)
 
 

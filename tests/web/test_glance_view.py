@@ -13,12 +13,12 @@ import numpy as np
 from groundstation.core.safety import FailsafeKind
 from groundstation.core.types import FlightMode, StatusText, VehicleStatus
 from groundstation.flight.fsm import FlightState, Transition
-from groundstation.flight.types import FailsafeEvent
+from groundstation.flight.types import CommandMode, FailsafeEvent
 from groundstation.ports import LinkHealth
 from tests.web.test_readiness_view import observe, snapshot
 from web import panels
 from web.buttons import WATCH_HINT, Access, buttons_view
-from web.glance import LinkQuality, attitude_svg, glance_html, roll_pitch_deg
+from web.glance import LinkQuality, attitude_svg, command_text, glance_html, roll_pitch_deg
 from web.messages import MessageLog
 from web.plots import SPEED, V_STAR, History
 
@@ -77,6 +77,21 @@ def test_glance_shows_dashes_for_what_is_not_known_or_not_valid():
     stale = _flying(observations=observe(telemetry_age_s=5.0))
     assert _value(glance_html(stale, LinkQuality().update(stale.link)), "glance-speed") == ABSENT
     assert roll_pitch_deg(stale) is None and ABSENT in attitude_svg(None)
+
+
+def test_glance_shows_the_commanded_thrust_and_tilt_only_while_commanding():
+    s = _flying(command_mode=CommandMode.FOLLOW, thrust_n=13.24, tilt_deg=4.06)
+    g = glance_html(s, LinkQuality().update(s.link))
+    assert _value(g, "glance-thrust") == "13.2 N" and _value(g, "glance-tilt") == "4.1°"
+    assert "(follow)" in g
+    # not streaming (the snapshot has no thrust and tilt then): dashes, and no mode
+    idle = _flying(command_mode=CommandMode.NONE, thrust_n=None, tilt_deg=None)
+    c = command_text(idle)
+    assert _value(c, "glance-thrust") == ABSENT and _value(c, "glance-tilt") == ABSENT
+    assert "(" not in c and "N<" not in c
+    bad = _flying(command_mode=CommandMode.FOLLOW, thrust_n=float("nan"), tilt_deg=float("inf"))
+    assert _value(command_text(bad), "glance-thrust") == ABSENT
+    assert _value(command_text(bad), "glance-tilt") == ABSENT
 
 
 def test_link_loss_is_the_recent_window_not_since_connecting():
