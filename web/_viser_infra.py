@@ -11,6 +11,9 @@ connects from. Two small reaches fill that gap:
   way, the server is stopped and RuntimeError raised: the dashboard never runs unguarded.
 - :func:`client_handshake`: the remote address and the handshake headers of a connected client,
   from viser's table of live connections (``WebsockServer._live_connections``).
+- :func:`run_javascript`: a script run in one tab, by the message viser itself uses to load
+  plotly.js (``RunJavascriptMessage``; the page runs it with ``new Function(source)()``), queued on
+  the tab's own connection (``ClientHandle._websock_connection``).
 
 tests/web/test_viser_infra.py fails loudly when either stops working.
 """
@@ -107,3 +110,14 @@ def peer_ip(connection: ServerConnection) -> str:
 def local_ip(connection: ServerConnection) -> str:
     addr = connection.local_address
     return str(addr[0]) if isinstance(addr, tuple) and addr else ""
+
+
+def run_javascript(client: viser.ClientHandle, source: str) -> None:
+    """Run ``source`` in the page of ``client`` (one tab; not replayed to later tabs)."""
+    from viser import _messages
+
+    conn = getattr(client, "_websock_connection", None)
+    msg_type = getattr(_messages, "RunJavascriptMessage", None)
+    if conn is None or msg_type is None:
+        raise RuntimeError("this viser cannot run a script in a tab (RunJavascriptMessage gone)")
+    conn.queue_message(msg_type(source=source))

@@ -24,6 +24,7 @@ from groundstation.flight.requests import Request, RequestKind, RequestResult
 from groundstation.flight.snapshot import AppSnapshot
 from web import edits
 from web.access import AccessControl, Handover
+from web.alert import FailsafeSound
 from web.buttons import Access, buttons_view, reasons_html
 from web.messages import INFO, WARNING, Entry, MessageLog, TabMessages
 from web.panels import AMBER, GREEN, GREY, RED, badge, rel_time
@@ -171,6 +172,7 @@ class TabControls:
             )
         with where.messages:
             self.messages = TabMessages(gui, log, order=1.0)
+            self.sound = FailsafeSound(client, gui, order=1.5)
         self._buttons = {
             "arm": self.arm, "disarm": self.disarm, "takeoff": self.takeoff, "excite": self.excite,
             "engage": self.engage,

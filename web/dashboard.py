@@ -24,7 +24,7 @@ import viser
 
 from groundstation.config.web import WebConfig
 from groundstation.flight.snapshot import AppSnapshot
-from web import camera, glance, panels, readiness
+from web import alert, camera, glance, panels, readiness
 from web._viser_infra import client_handshake, start_guarded_server
 from web.access import AccessControl, Handover, Token, check_bind, resolve_token
 from web.controls import Containers, TabControls
@@ -338,7 +338,7 @@ class Dashboard:
             self.stats.failsafe_notices += 1
             for t in tabs:
                 try:
-                    t.client.add_notification(title, body, auto_close_seconds=20.0, color="red")
+                    alert.failsafe_notice(t, title, body)  # and the tab's beep, if it asked
                 except Exception:  # a tab closing meanwhile
                     log.debug("failsafe notice to tab #%d failed", t.cid, exc_info=True)
 
