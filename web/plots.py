@@ -10,6 +10,9 @@ see :func:`plot_columns` for a series all NaN in the window). uplot's auto-range
 first sample in view is NaN (the whole plot blank, axes included: seen in chromium with viser
 1.1.1, the d and w_x plots while an invalid stretch scrolled out of the window), so the y range is
 set here (:func:`y_range`), rounded so that it is sent again only when it really changes.
+
+A refresh sends at most ``max_points`` rows (:func:`decimate`: every k-th row, the same rows from one
+refresh to the next, and the newest): the plots are about 440 px wide, more points draw nothing more.
 """
 
 from __future__ import annotations
@@ -26,6 +29,8 @@ from web.glance import ground_speed_mps
 # columns of the ring
 T, D, D_STAR, D_TRUE, WX, W_STAR, WZ, THRUST, TILT, SPEED, V_STAR = range(11)
 N_COLS = 11
+MAX_POINTS = 400
+"""rows per plot per refresh at most (:func:`decimate`)"""
 
 
 @dataclass(frozen=True)
@@ -91,6 +96,11 @@ class History:
         self._n += 1
         return True
 
+    @property
+    def count(self) -> int:
+        """rows ever added (the absolute index of the next one)"""
+        return self._n
+
     def window(self, span_s: float) -> np.ndarray:
         """(n, N_COLS) rows of the last ``span_s`` seconds, oldest first."""
         n, cap = self.n, len(self._buf)
@@ -110,10 +120,12 @@ class LivePlots:
     """The uplot handles (shared by every tab) and their refresh."""
 
     def __init__(
-        self, gui: viser.GuiApi, *, window_s: float, sample_rate_hz: float, show_truth: bool
+        self, gui: viser.GuiApi, *, window_s: float, sample_rate_hz: float, show_truth: bool,
+        max_points: int = MAX_POINTS,
     ) -> None:
         """``sample_rate_hz``: the most rows per second :meth:`add` will see (the poll rate)."""
         self.window_s = window_s
+        self.max_points = max_points
         self.history = History(int(window_s * sample_rate_hz * 1.2) + 64)
         self.show_truth = show_truth
         self.handles: list[viser.GuiUplotHandle] = []
@@ -147,6 +159,7 @@ class LivePlots:
         rows = self.history.window(self.window_s)
         if len(rows) < 2:
             return
+        rows = decimate(rows, self.history.count, self.max_points)
         x = np.ascontiguousarray(rows[:, T])
         for i, (h, cols) in enumerate(zip(self.handles, self._cols, strict=True)):
             ys = plot_columns(rows, cols)
@@ -157,6 +170,23 @@ class LivePlots:
                             "y": uplot.Scale(auto=False, range=r)}
             h.data = (x, *ys)
         self.updates += 1
+
+
+def decimate(rows: np.ndarray, count: int, max_points: int) -> np.ndarray:
+    """At most ``max_points`` of ``rows`` (the newest rows of a history of ``count`` rows ever
+    added): those whose absolute index is a multiple of k (the smallest k that fits), so that the
+    same samples stay in view as the window slides (no shimmer), plus the newest."""
+    if max_points < 2:
+        raise ValueError(f"max_points must be >= 2, got {max_points}")
+    n = len(rows)
+    if n <= max_points:
+        return rows
+    k = -(-n // (max_points - 1))
+    first = count - n  # absolute index of rows[0]
+    idx = np.arange((-first) % k, n, k)
+    if idx[-1] != n - 1:
+        idx = np.append(idx, n - 1)
+    return rows[idx]
 
 
 def y_range(ys: list[np.ndarray]) -> tuple[float, float] | None:
