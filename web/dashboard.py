@@ -209,8 +209,7 @@ class Dashboard:
             width_m=self.cfg.terrain_width_m,
         )
 
-    def _build_plots(self, s: AppSnapshot) -> None:
-        """Plots are made with the first snapshot: the true-d series only when there is a truth."""
+    def _build_plots(self, s: AppSnapshot) -> None:  # at the first snapshot: d true if a truth
         with self._live:
             self.plots = LivePlots(
                 self.server.gui,
@@ -298,8 +297,7 @@ class Dashboard:
                 s = self.app.snapshot()
                 if s is None or s is last:
                     continue
-                t0 = time.perf_counter()
-                c0 = time.thread_time()
+                t0, c0 = time.perf_counter(), time.thread_time()
                 last = s
                 self.stats.snapshots += 1
                 now = time.monotonic()
@@ -307,17 +305,19 @@ class Dashboard:
                     self._build_plots(s)
                 assert self.plots is not None
                 self.plots.add(s)
-                if is_due("plot", now):
-                    self.plots.refresh()
-                    self.stats.plot_updates += 1
-                new_frame = s.frame is not None and s.frames_processed != last_frames
-                if new_frame and is_due("image", now):
-                    last_frames = s.frames_processed
-                    self._update_image(s)
-                if is_due("scene", now):
-                    self.scene.update(s, slow=is_due("geometry", now))
-                if is_due("text", now):
-                    self._update_text(s)
+                # viser's event loop woken once per refresh, not per property set (~110/s)
+                with self.server.atomic():
+                    if is_due("plot", now):
+                        self.plots.refresh()
+                        self.stats.plot_updates += 1
+                    new_frame = s.frame is not None and s.frames_processed != last_frames
+                    if new_frame and is_due("image", now):
+                        last_frames = s.frames_processed
+                        self._update_image(s)
+                    if is_due("scene", now):
+                        self.scene.update(s, slow=is_due("geometry", now))
+                    if is_due("text", now):
+                        self._update_text(s)
                 self._notify_failsafes(s, self.log.ingest(s))
                 self.stats.update_ms.append((time.perf_counter() - t0) * 1e3)
                 self.stats.cpu_s += time.thread_time() - c0
