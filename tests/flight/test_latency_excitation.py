@@ -133,6 +133,8 @@ def _fly_to_engage(extra: list[str], duration_s: float = 12.5):
             return
         if snap.command_mode is CommandMode.EXCITE and snap.tilt_deg is not None:
             seen["excite_tilt_deg"].append(snap.tilt_deg)
+        if snap.state is FlightState.HOVER and snap.command_mode is CommandMode.NONE:
+            seen.setdefault("hover", snap)  # after a GUIDED take-off the vehicle holds itself
         if snap.state is FlightState.FOLLOWING and "engage" not in seen:
             seen["engage"] = snap
             seen["preflight"] = {c.name: c for c in app.preflight.checks}["video latency"]
@@ -174,4 +176,7 @@ def test_without_the_excitation_the_latency_stays_configured_only():
     assert eng["excitation_rad_s"] < cfg.video.latency_min_excitation_rad_s
     snap = seen["engage"]
     assert not snap.video_latency_measured and snap.video_latency_status.startswith("configured only")
+    # the command in force (the dashboard's glance shows it): from engage on, none in the hover
+    assert snap.thrust_n is not None and snap.thrust_n > 0.0 and snap.tilt_deg is not None
+    assert seen["hover"].thrust_n is None and seen["hover"].tilt_deg is None
     assert seen["preflight"].ok is None and "configured only" in seen["preflight"].detail

@@ -146,6 +146,15 @@ def test_page_connects_and_shows_the_flight(flight, dash, operator):
     assert g["glance-d"] == "—" and g["glance-height"] == "—", g
     assert re.fullmatch(r"\d+\.\d\d m/s", g["glance-speed"]), g
     assert float(g["glance-loss"][:-2]) < 5.0 and g["glance-rates"].count("/") == 1, g
+    assert g["glance-thrust"] == "—" and g["glance-tilt"] == "—", g  # nothing commanded yet
+    # the audible failsafe alert, off by default: ticking it beeps once in this tab (the page may
+    # make sound: the tick was the user's gesture)
+    sound = page.get_by_label("Sound on failsafes")
+    assert not sound.is_checked()
+    click(sound)
+    wait_for(lambda: page.evaluate("() => document.body.dataset.gsAlertChecks") == "1", 30,
+             "the check beep played in the page")
+    assert page.evaluate("() => window.__gsAudio.state") == "running"
     # the message log already holds the vehicle's start-up messages and the first transitions
     log_text = page.locator("[data-testid=message-log]").inner_text()
     assert "CONNECTED → READY" in log_text and "vehicle" in log_text, log_text
@@ -251,7 +260,7 @@ def test_gain_edit_outside_region_23_is_refused(flight, operator):
 def _glance(page):
     """A function reading the at-a-glance values (test id → text), {} while not there."""
     ids = ("glance-height", "glance-d", "glance-speed", "glance-loss", "glance-rates", "glance-rtt",
-           "glance-time")
+           "glance-time", "glance-thrust", "glance-tilt")
 
     def read() -> dict[str, str]:
         out = {}
@@ -345,6 +354,11 @@ def test_arm_take_off_engage_and_abort(flight, operator):
     g = _glance(page)
     wait_for(lambda: (v := g()) and v["glance-d"] != "—", 20, "the clearance at a glance")
     assert 0.3 < float(g()["glance-d"][:-2]) < 3.0, g()
+    # and the command streamed since engage (after a GUIDED take-off the hover streams none): the
+    # thrust and tilt are numbers
+    wait_for(lambda: (v := g()) and v["glance-thrust"] != "—", 20, "the commanded thrust at a glance")
+    v = g()
+    assert re.fullmatch(r"\d+\.\d N", v["glance-thrust"]) and re.fullmatch(r"\d+\.\d°", v["glance-tilt"]), v
     # the d plot is live
     img0 = _d_plot_image(page)
     wait_for(lambda: _d_plot_image(page) != img0, 10, "the d plot to change")
