@@ -32,7 +32,6 @@ from web.messages import NOTICE, Entry, MessageLog
 from web.origin import GateStats, OriginPolicy, has_cookie, make_gate, own_names
 from web.plots import LivePlots
 from web.scene import Scene
-from web.schedule import Schedule
 
 log = logging.getLogger(__name__)
 
@@ -274,13 +273,21 @@ class Dashboard:
     def _run(self) -> None:
         c = self.cfg
         period = 1.0 / c.poll_rate_hz
-        is_due = Schedule({
+        every = {
             "text": 1.0 / c.status_rate_hz,
             "plot": 1.0 / c.plot_rate_hz,
             "image": 1.0 / c.image_rate_hz,
             "scene": 1.0 / c.scene_rate_hz,
             "geometry": 1.0 / c.geometry_rate_hz,
-        }, period).due
+        }
+        due = dict.fromkeys(every, 0.0)
+
+        def is_due(key: str, now: float) -> bool:
+            """Rates kept on the poll grid: the schedule keeps its phase, no burst after a stall."""
+            if now < due[key]:
+                return False
+            due[key] = max(due[key] + every[key], now - 0.5 * period)
+            return True
 
         last: AppSnapshot | None = None
         last_frames = -1
