@@ -24,7 +24,7 @@ import viser
 
 from groundstation.config.web import WebConfig
 from groundstation.flight.snapshot import AppSnapshot
-from web import camera, glance, panels, readiness
+from web import alert, camera, glance, panels, readiness
 from web._viser_infra import client_handshake, start_guarded_server
 from web.access import AccessControl, Handover, Token, check_bind, resolve_token
 from web.controls import Containers, TabControls
@@ -209,8 +209,7 @@ class Dashboard:
             width_m=self.cfg.terrain_width_m,
         )
 
-    def _build_plots(self, s: AppSnapshot) -> None:
-        """Plots are made with the first snapshot: the true-d series only when there is a truth."""
+    def _build_plots(self, s: AppSnapshot) -> None:  # at the first snapshot: d true if a truth
         with self._live:
             self.plots = LivePlots(
                 self.server.gui,
@@ -298,8 +297,7 @@ class Dashboard:
                 s = self.app.snapshot()
                 if s is None or s is last:
                     continue
-                t0 = time.perf_counter()
-                c0 = time.thread_time()
+                t0, c0 = time.perf_counter(), time.thread_time()
                 last = s
                 self.stats.snapshots += 1
                 now = time.monotonic()
@@ -307,17 +305,19 @@ class Dashboard:
                     self._build_plots(s)
                 assert self.plots is not None
                 self.plots.add(s)
-                if is_due("plot", now):
-                    self.plots.refresh()
-                    self.stats.plot_updates += 1
-                new_frame = s.frame is not None and s.frames_processed != last_frames
-                if new_frame and is_due("image", now):
-                    last_frames = s.frames_processed
-                    self._update_image(s)
-                if is_due("scene", now):
-                    self.scene.update(s, slow=is_due("geometry", now))
-                if is_due("text", now):
-                    self._update_text(s)
+                # viser's event loop woken once per refresh, not per property set (~110/s)
+                with self.server.atomic():
+                    if is_due("plot", now):
+                        self.plots.refresh()
+                        self.stats.plot_updates += 1
+                    new_frame = s.frame is not None and s.frames_processed != last_frames
+                    if new_frame and is_due("image", now):
+                        last_frames = s.frames_processed
+                        self._update_image(s)
+                    if is_due("scene", now):
+                        self.scene.update(s, slow=is_due("geometry", now))
+                    if is_due("text", now):
+                        self._update_text(s)
                 self._notify_failsafes(s, self.log.ingest(s))
                 self.stats.update_ms.append((time.perf_counter() - t0) * 1e3)
                 self.stats.cpu_s += time.thread_time() - c0
@@ -338,7 +338,7 @@ class Dashboard:
             self.stats.failsafe_notices += 1
             for t in tabs:
                 try:
-                    t.client.add_notification(title, body, auto_close_seconds=20.0, color="red")
+                    alert.failsafe_notice(t, title, body)  # and the tab's beep, if it asked
                 except Exception:  # a tab closing meanwhile
                     log.debug("failsafe notice to tab #%d failed", t.cid, exc_info=True)
 
