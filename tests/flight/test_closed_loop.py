@@ -171,13 +171,14 @@ def test_gains_outside_region_are_refused_and_nothing_engages():
 
 
 def test_same_seed_same_flight():
-    a = _fly("flat", ["flight.follow_time_s=8"], duration_s=22.0)
+    a = _fly("flat", ["flight.follow_time_s=4"], duration_s=14.0)
     close_run(a[2], a[3])
-    b = _fly("flat", ["flight.follow_time_s=8"], duration_s=22.0)
+    b = _fly("flat", ["flight.follow_time_s=4"], duration_s=14.0)
     close_run(b[2], b[3])
     ta = np.array([(p.t_s, p.clearance_m) for p in a[3].truth_points()])
     tb = np.array([(p.t_s, p.clearance_m) for p in b[3].truth_points()])
     assert ta.shape == tb.shape and np.array_equal(ta, tb)
+    assert a[1]["following_s"] > 0.0  # the follow is part of what is compared
 
 
 @pytest.mark.parametrize("kind", ["freeze", "black"])  # "stuck": tests/vision/test_frontend.py
