@@ -32,13 +32,17 @@ COMMANDS: dict[str, str] = {
 }
 
 
-def build_parser() -> tuple[argparse.ArgumentParser, dict[str, object]]:
+def build_parser(only: str | None = None) -> tuple[argparse.ArgumentParser, dict[str, object]]:
+    """The parser with every subcommand, or with ``only`` that one (a command's module imports what
+    it flies with: the campaign's Dask, the plots' matplotlib; ~2 s each time for all of them)."""
     parser = argparse.ArgumentParser(prog="groundstation", description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("-v", "--verbose", action="count", default=0, help="more log output")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     modules: dict[str, object] = {}
     for name, modname in COMMANDS.items():
+        if only is not None and name != only:
+            continue
         try:
             mod = importlib.import_module(modname)
         except ModuleNotFoundError as exc:
@@ -52,8 +56,12 @@ def build_parser() -> tuple[argparse.ArgumentParser, dict[str, object]]:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    parser, modules = build_parser()
-    args = parser.parse_args(argv)
+    args_in = list(sys.argv[1:] if argv is None else argv)
+    # the subcommand is the first word that is not an option (the only global option, -v, takes
+    # no value); without a known one (help, a typo) every subcommand is registered
+    word = next((a for a in args_in if not a.startswith("-")), None)
+    parser, modules = build_parser(word if word in COMMANDS else None)
+    args = parser.parse_args(args_in)
     # one OpenCV thread: on two cores its thread pool competes with the loop, the simulator and
     # the browser, and two threads made the front-end's p99 no better (benchmarks/bench_latency.py)
     cv2.setNumThreads(1)

@@ -92,7 +92,9 @@ def test_flight_log_is_complete_and_readable(paper_experiment, tmp_path):
 
 
 def test_video_cut_triggers_the_failsafe_and_the_vehicle_lands():
-    cfg, rep, run, sim = _fly("video-dropout")
+    # the scenario's cut at 30 s moved to 14 s (following from about 5 s): the same cut, sooner
+    cfg, rep, run, sim = _fly("video-dropout", ["sim.camera.dropouts=[{t_s=14.0, duration_s=2.0}]",
+                                                "flight.follow_time_s=20", "sim.duration_s=40"])
     close_run(run, sim)
     assert rep["collided"] is False
     fs = rep["failsafes"]
@@ -103,6 +105,7 @@ def test_video_cut_triggers_the_failsafe_and_the_vehicle_lands():
     t_fs = fs[0]["t_s"] + run.app.t_start_s - _t0(run)  # report times are relative to the start
     assert 0.0 < t_fs - t_first_missing <= cfg.failsafe.video_stale_s + 0.1
     states = [t["to"] for t in rep["transitions"]]
+    assert "FOLLOWING" in states and states.index("FOLLOWING") < states.index("HOLD")
     assert "HOLD" in states and "LANDING" in states and states[-1] == "DISARMED"
     assert rep["exit_reason"] == ExitReason.FAILSAFE.value
 
@@ -114,7 +117,7 @@ def _t0(run) -> float:
 def test_pilot_mode_switch_stops_commanding_within_one_telemetry_period():
     t_switch = 15.0  # world time, mid-follow (following from ~5 s)
     ev = f'[{{t_s = {t_switch}, kind = "mode", value = "ALT_HOLD"}}]'
-    cfg, rep, run, sim = _fly("flat", [f"sim.pilot_events={ev}", "flight.follow_time_s=30"], duration_s=35.0)
+    cfg, rep, run, sim = _fly("flat", [f"sim.pilot_events={ev}", "flight.follow_time_s=30"], duration_s=22.0)
     try:
         sup = run.app.supervisor
         fs = [f for f in sup.failsafes if f.kind is FailsafeKind.PILOT_OVERRIDE]
@@ -149,7 +152,7 @@ def test_link_loss_is_a_failsafe():
 
     run.on_tick = cut
     try:
-        run.run_lockstep(40.0)
+        run.run_lockstep(26.0)
         fs = [f for f in run.app.supervisor.failsafes if f.kind is FailsafeKind.LINK_LOST]
         assert fs, run.app.supervisor.failsafes
         assert any(tr.new is FlightState.FOLLOWING and tr.t_s < fs[0].t_s for tr in run.app.fsm.transitions)
