@@ -14,7 +14,7 @@ pytestmark = pytest.mark.slow
 
 # The scenario's 15 m of flat ground (30 s) before the ramp shortened to 5 m, and its 90 s of
 # following to 60 s: 50 s on the ramp, the last 10 s (the report's d_final) well after the slope's
-# estimate settled (d_final 1.1 % off d*, against 5 % allowed).
+# estimate settled (d_final 2.4 % off d*, against 5 % allowed).
 SHORTER = (
     'sim.terrain.segments=[{kind="flat", length_m=5.0}, {kind="ramp", slope_pct=25.0, length_m=200.0}]',
     "flight.follow_time_s=60",
