@@ -155,6 +155,15 @@ def slope(quick: bool) -> None:
                   f"{np.median(err_static):7.2f} {np.percentile(err_static, 95):7.2f}")
 
 
+def _cost_frames(W: int, H: int, height_m: float, n: int = 40):
+    """The cost sections' frames: the noisy flat scene seen from ``height_m`` at 0.3 m/s with a
+    small attitude swing, ``n`` frames at 25 Hz (scene, motion, images)."""
+    scene = flat_scene(paper_camera(W, H), noise_std=3.0)
+    motion = Motion(np.array([0.0, 0.0, -height_m]), np.array([0.3, 0.2, 0.0]),
+                    amp_rad=(0.06, 0.05, 0.15))
+    return scene, motion, [scene.render(motion, k / 25.0) for k in range(n)]
+
+
 def cost(quick: bool) -> None:
     cv2.setNumThreads(1)
     print("\n== Cost per frame, one OpenCV thread, medians of interleaved runs (ms) ==")
@@ -163,11 +172,8 @@ def cost(quick: bool) -> None:
           f"{'ratio FE only':>13} {'levels':>6}")
     reps = 2 if quick else 5
     for W, H in ((320, 240), (640, 480)):
-        scene = flat_scene(paper_camera(W, H), noise_std=3.0)
-        motion = Motion(np.array([0.0, 0.0, -1.5]), np.array([0.3, 0.2, 0.0]),
-                        amp_rad=(0.06, 0.05, 0.15))
-        n = 40
-        imgs = [scene.render(motion, k / 25.0) for k in range(n)]
+        scene, motion, imgs = _cost_frames(W, H, height_m=1.5)
+        n = len(imgs)
         hist = motion.history(-1.0, n / 25.0 + 1.0)
         down_b = motion.R(0).T @ np.array([0, 0, 1.0])
         _, uv, vis = visible_cap_points(384, TH0, down_b, scene.camera)
@@ -227,11 +233,8 @@ def derotation_cost(quick: bool) -> None:
                 FrontEndParams(fuse_attitude=True, refine_rotation=True))
     reps = 2 if quick else 5
     for W, H in ((320, 240), (640, 480)):
-        scene = flat_scene(paper_camera(W, H), noise_std=3.0)
-        motion = Motion(np.array([0.0, 0.0, -5.0]), np.array([0.3, 0.2, 0.0]),
-                        amp_rad=(0.06, 0.05, 0.15))
-        n = 40
-        imgs = [scene.render(motion, k / 25.0) for k in range(n)]
+        scene, motion, imgs = _cost_frames(W, H, height_m=5.0)
+        n = len(imgs)
         tel = sorted(telemetry(motion, -1.0, n / 25.0 + 1.0, Sensors(), np.random.default_rng(0)),
                      key=lambda e: e[0])
         times: list[list[float]] = [[] for _ in variants]
