@@ -119,6 +119,9 @@ def loop_times(quick: bool) -> None:
         print(f"{w}x{h:<5} {rep['loop_ms_p50']:8.2f} {rep['loop_ms_p99']:8.2f}")
 
 
+_NOT_FLOWN: dict = {"exit": "-", "collided": False}
+"""an arm left out (``--bias-arms``)"""
+
 BIAS = {
     "scale": ["sim.sensors.velocity_scale_error=-0.05", "sim.sensors.velocity_bias_mps=0.0"],
     "gm": [],
@@ -127,7 +130,12 @@ BIAS = {
 simulator's default 0.02 m/s Gauss-Markov bias (30 s)"""
 
 
-def bias_rows(scenarios: list[str], seeds: list[int], kinds: list[str]) -> None:
+ARMS = ("on", "off", "rf")
+"""the flights of a bias row: (11) de-biased, (11) as measured, the ideal rangefinder"""
+
+
+def bias_rows(scenarios: list[str], seeds: list[int], kinds: list[str],
+              arms: tuple[str, ...] = ARMS) -> None:
     """(11) with the velocity bias present, de-biasing on and off, against the ideal rangefinder
     (issue 13 §3): RMS and steady error (mean of the last 10 s of following against A d* or d*)."""
     print("\nvelocity bias present: (11) with the velocity de-biased from the position (on) or not "
@@ -137,11 +145,14 @@ def bias_rows(scenarios: list[str], seeds: list[int], kinds: list[str]) -> None:
     worst: dict[tuple[str, str, str], tuple[float, int]] = {}
     for sc in scenarios:
         for seed in seeds:
-            rf = fly(sc, "rangefinder", seed, [])  # d does not depend on the velocity's bias
+            # d of the rangefinder does not depend on the velocity's bias
+            rf = fly(sc, "rangefinder", seed, []) if "rf" in arms else _NOT_FLOWN
             for kind in kinds:
                 extra = BIAS[kind]
-                on = fly(sc, "herisse", seed, [*extra, "estimator.velocity_bias=true"])
-                off = fly(sc, "herisse", seed, [*extra, "estimator.velocity_bias=false"])
+                on = (fly(sc, "herisse", seed, [*extra, "estimator.velocity_bias=true"])
+                      if "on" in arms else _NOT_FLOWN)
+                off = (fly(sc, "herisse", seed, [*extra, "estimator.velocity_bias=false"])
+                       if "off" in arms else _NOT_FLOWN)
                 ratio = on["rms"] / rf["rms"] if on.get("rms") and rf.get("rms") else None
                 for name, r in (("on", on), ("off", off), ("rf", rf)):
                     st = r.get("steady")
@@ -168,9 +179,12 @@ def main() -> None:
     ap.add_argument("--bias-only", nargs="*", metavar="SCENARIO",
                     help="only the velocity-bias rows (default scenarios: paper-sim, paper-experiment)")
     ap.add_argument("--bias", nargs="+", choices=sorted(BIAS), default=["scale", "gm"])
+    ap.add_argument("--bias-arms", nargs="+", choices=ARMS, default=list(ARMS),
+                    help="which flights of a bias row to fly (default all)")
     args = ap.parse_args()
     if args.bias_only is not None:
-        bias_rows(args.bias_only or ["paper-sim", "paper-experiment"], args.seeds, args.bias)
+        bias_rows(args.bias_only or ["paper-sim", "paper-experiment"], args.seeds, args.bias,
+                  tuple(args.bias_arms))
         return
     scenarios = ["flat", "step"] if args.quick else ["flat", "step", "wind", "paper-experiment", "paper-sim"]
     extra = ["flight.follow_time_s=30"] if args.quick else []

@@ -17,6 +17,16 @@ Two sources, best first:
    (its clock a quarter-second behind at each slip) had its attitude stamped 0.3-1.8 s in the past
    and the flow went ``no_attitude`` (issue 14 §6). A jump beyond ``reboot_backjump_s`` is a reboot
    (below).
+   A vehicle clock that runs at another rate than ours (a simulator behind real time: ArduPilot
+   SITL at half speed on a saturated machine; never a real crystal, off by < 1e-4) moves the
+   offset between replies: held constant, its stamps fell up to 0.5 s behind before each reply
+   stepped them forward, and the attitude history got a gap the flow could not cross
+   (``no_attitude``, then the flow-quality failsafe). So the rate of the offset is fitted over
+   the replies of the last ``DRIFT_WINDOW_S``: an offset that moved one way beyond ``DRIFT_MIN``
+   per second, in at least two steps each beyond the replies' own uncertainty and none provably
+   back (one step of the clock is no drift), is a drift, and the offset is extrapolated from
+   the newest reply at that rate (for up to ``DRIFT_HORIZON_S``); the link asks for TIMESYNC
+   more often while it lasts (``drifting``).
 2. Before the first reply: the lower envelope of ``t_recv - t_vehicle`` over recent telemetry
    (the fastest message bounds the transport delay), so ``t_meas <= t_recv`` always.
 
@@ -54,6 +64,14 @@ STEP_MARGIN_S = 1e-3
 """two TIMESYNC bounds this far apart disagree (a real clock drifts ~0.05 ms/s; replies come ~1 Hz)"""
 
 
+DRIFT_MIN = 2e-3
+"""an offset rate (s/s) below this is no drift: a real crystal is off by less than 1e-4"""
+DRIFT_WINDOW_S = 4.0
+"""the replies the offset's rate is fitted over"""
+DRIFT_HORIZON_S = 2.0
+"""the offset is extrapolated at its rate for at most this long after the newest reply"""
+
+
 class ClockSync:
     def __init__(self, window: int = 16, reboot_backjump_s: float = 1.0,
                  passive_window: int = 200, max_rtt_s: float = 1.0):
@@ -73,6 +91,10 @@ class ClockSync:
         """vehicle time of the last TIMESYNC reply taken"""
         self._offset: float | None = None
         self._rtt: float | None = None
+        self._recent: deque[TimesyncSample] = deque(maxlen=24)
+        """the replies taken, newest last, for the offset's rate"""
+        self._rate = 0.0
+        """d offset / d t_ground (s/s) while drifting, else 0"""
         self.reboots = 0
         self.out_of_order = 0
         self.future_clamped = 0
@@ -117,6 +139,7 @@ class ClockSync:
             if self._last_tc1_s is not None and cand[1] >= self._last_tc1_s:
                 self._jump_candidate = None  # the vehicle's time went on: a step, not a reboot
                 self._samples.clear()
+                self._recent.clear()  # a step, not a rate
                 self.clock_steps += 1
             else:
                 self._restart()
@@ -124,16 +147,50 @@ class ClockSync:
         else:
             self._jump_candidate = None
             # the estimate is the median of replies up to 20 % (+0.2 ms) above the best RTT
+            # (against the offset extrapolated to now while the vehicle's clock drifts)
             if self._offset is not None and self._rtt is not None and not self._agrees(
-                    offset, rtt, self._offset, self._rtt * 1.2 + 2e-4):
+                    offset, rtt, self.offset_at(t_recv_s), self._rtt * 1.2 + 2e-4):
                 kept = [s for s in self._samples if self._agrees(offset, rtt, s.offset_s, s.rtt_s)]
                 self._samples.clear()
                 self._samples.extend(kept)
                 self.clock_steps += 1
         self._last_tc1_s = t_vehicle
-        self._samples.append(TimesyncSample(offset, rtt, t_recv_s))
+        sample = TimesyncSample(offset, rtt, t_recv_s)
+        self._samples.append(sample)
+        self._recent.append(sample)
         self._update()
+        self._fit_rate()
+        if self._rate != 0.0:
+            self._offset = offset  # a drifting offset: the newest reply, not the window's median
         return True
+
+    def _fit_rate(self) -> None:
+        """The offset's rate over the recent replies, kept only when it is a drift: the offset
+        moved one way across the window by more than ``DRIFT_MIN`` per second and more than the
+        replies' own uncertainty, in at least two provable steps (one step of the clock is no
+        drift) and never provably the other way."""
+        self._rate = 0.0
+        if len(self._recent) < 3:
+            return
+        t_new = self._recent[-1].t_recv_s
+        pts = [s for s in self._recent if s.t_recv_s >= t_new - DRIFT_WINDOW_S]
+        if len(pts) < 3:
+            return
+        span = pts[-1].t_recv_s - pts[0].t_recv_s
+        net = pts[-1].offset_s - pts[0].offset_s
+        if span < 0.5 or abs(net) < DRIFT_MIN * span \
+                or abs(net) <= 0.5 * (pts[0].rtt_s + pts[-1].rtt_s) + STEP_MARGIN_S:
+            return
+        sign = 1.0 if net > 0 else -1.0
+        proven = 0
+        for a, b in zip(pts, pts[1:], strict=False):
+            step = sign * (b.offset_s - a.offset_s)
+            bound = 0.5 * (a.rtt_s + b.rtt_s) + STEP_MARGIN_S
+            if step < -bound:
+                return  # provably back the other way: no drift
+            proven += step > bound
+        if proven >= 2:
+            self._rate = net / span
 
     @staticmethod
     def _agrees(offset_a: float, rtt_a: float, offset_b: float, rtt_b: float) -> bool:
@@ -174,7 +231,10 @@ class ClockSync:
             self._passive_min = lag
         elif len(self._passive) == self._passive.maxlen and self._passive[0] == self._passive_min:
             self._passive_min = min(self._passive)
-        t_meas = t_vehicle_s + self.offset_s(t_recv_s - t_vehicle_s)
+        if self._offset is not None:
+            t_meas = t_vehicle_s + self.offset_at(t_recv_s)
+        else:
+            t_meas = t_vehicle_s + self.offset_s(t_recv_s - t_vehicle_s)
         if t_meas > t_recv_s:
             self.future_clamped += 1
             t_meas = t_recv_s
@@ -198,7 +258,7 @@ class ClockSync:
         """A vehicle time that would put the sample well after its own arrival."""
         if self._offset is None and self._passive_min is None:
             return False
-        return t_vehicle_s + self.offset_s() > t_recv_s + self._backjump
+        return t_vehicle_s + self.offset_at(t_recv_s) > t_recv_s + self._backjump
 
     def _restart(self) -> None:
         self._reboot_candidate = None
@@ -210,6 +270,8 @@ class ClockSync:
         self._last_t.clear()
         self._offset = None
         self._rtt = None
+        self._recent.clear()
+        self._rate = 0.0
 
     # --- results ------------------------------------------------------------------------------
 
@@ -220,6 +282,26 @@ class ClockSync:
         if self._passive_min is not None:
             return self._passive_min
         return default
+
+    def offset_at(self, t_ground_s: float) -> float:
+        """The offset at ground time ``t_ground_s``: while the vehicle's clock drifts, the newest
+        reply's extrapolated at the fitted rate (up to ``DRIFT_HORIZON_S``); else
+        :meth:`offset_s`."""
+        if self._rate == 0.0 or not self._recent:
+            return self.offset_s()
+        last = self._recent[-1]
+        return last.offset_s + self._rate * min(max(t_ground_s - last.t_recv_s, 0.0),
+                                                DRIFT_HORIZON_S)
+
+    @property
+    def drift_rate(self) -> float:
+        """d offset / d t_ground (s/s) while the vehicle's clock drifts, else 0.0 (``+0.5``: the
+        vehicle's clock runs at half our rate)."""
+        return self._rate
+
+    @property
+    def drifting(self) -> bool:
+        return self._rate != 0.0
 
     @property
     def synced(self) -> bool:
@@ -237,7 +319,7 @@ class ClockSync:
         return self._rtt
 
     def to_ground(self, t_vehicle_s: float) -> float:
-        return t_vehicle_s + self.offset_s()
+        return t_vehicle_s + self.offset_at(t_vehicle_s + self.offset_s())
 
     def to_vehicle(self, t_ground_s: float) -> float:
-        return t_ground_s - self.offset_s()
+        return t_ground_s - self.offset_at(t_ground_s)

@@ -415,6 +415,8 @@ class MavlinkSession:
             self.send_heartbeat()
         if self.first_heartbeat is not None and now >= self._next_ts_s:
             period = self.cfg.timesync_period_s
+            if self.sync.drifting:
+                period = min(period, self.cfg.timesync_drift_period_s)
             if self._ts_burst > 0:  # converge quickly after connecting or a reboot
                 self._ts_burst -= 1
                 period = min(period, 0.1)

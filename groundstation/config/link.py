@@ -88,6 +88,10 @@ class LinkConfig:
                                   doc="no message from the autopilot this long: link lost")
     timesync_period_s: float = param(1.0, lo=0.05, hi=60.0, unit="s",
                                      doc="TIMESYNC request period")
+    timesync_drift_period_s: float = param(
+        0.2, lo=0.05, hi=60.0, unit="s",
+        doc="TIMESYNC request period while the vehicle's clock drifts against ours (a simulator "
+            "behind real time): its offset is extrapolated between replies, so more of them")
     timesync_window: int = param(16, lo=1, hi=1000,
                                  doc="TIMESYNC samples kept; the lowest-RTT ones give the offset")
     reboot_backjump_s: float = param(

@@ -34,6 +34,11 @@ class AutopilotSimConfig:
     component_id: int = param(1, lo=1, hi=255, doc="the autopilot's component id")
     boot_time_s: float = param(0.0, lo=0.0, hi=1e6, unit="s",
                                doc="autopilot uptime when the world starts (time_boot_ms offset)")
+    clock_rate: float = param(
+        1.0, lo=0.2, hi=5.0,
+        doc="rate of the clock the autopilot reports (time_boot_ms, TIMESYNC) against the "
+            "world's: 1 = exact; 0.5 = ArduPilot SITL at half real time on a saturated machine "
+            "(only its clock: the physics is not slowed)")
     estimator_ready_s: float = param(2.0, lo=0.0, hi=600.0, unit="s",
                                      doc="time after boot until the EKF is ready and arming is "
                                          "allowed (real SITL: about 25 s)")

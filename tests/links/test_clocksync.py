@@ -179,3 +179,76 @@ def test_a_clock_step_is_followed_at_the_next_reply():
     assert t_m == pytest.approx(117.30, abs=1e-6)
     exchange(cs, 118.0, 50.3, 0.0005, 0.0005)
     assert cs.clock_steps == 1 and cs.offset == pytest.approx(50.3, abs=1e-6)
+
+
+def _drifting_link(rate_vehicle: float, seconds: float, *, jitter_s: float = 0.0, seed: int = 0,
+                   period_s: float = 1.0, drift_period_s: float = 0.2):
+    """A vehicle clock running at ``rate_vehicle`` times ours (t_v = 40 + rate (t_g - 100)), its
+    TIMESYNC asked for as the link does (every ``period_s``, every ``drift_period_s`` while
+    drifting), ATTITUDE at 15 Hz of its own time, 2 ms on the wire each way plus one-sided
+    queueing up to ``jitter_s``. Returns the clock sync and, per sample, (true ground time of the
+    measurement, stamped time)."""
+    rng = np.random.default_rng(seed)
+    cs = ClockSync(window=16)
+
+    def tv(t_g: float) -> float:
+        return 40.0 + rate_vehicle * (t_g - 100.0)
+
+    out = []
+    t_g, next_ts, next_att = 100.0, 100.0, 100.0
+    while t_g < 100.0 + seconds:
+        if t_g >= next_ts:
+            q = float(rng.uniform(0.0, jitter_s))
+            ts1 = cs.request(t_g)
+            cs.on_reply(int(round(tv(t_g + 0.002 + q) * 1e9)), ts1, t_g + 0.004 + q)
+            next_ts = t_g + (drift_period_s if cs.drifting else period_s)
+        if t_g >= next_att:
+            q = float(rng.uniform(0.0, jitter_s))
+            t_m = cs.stamp("ATTITUDE", tv(t_g), t_g + 0.002 + q)
+            assert t_m is not None
+            out.append((t_g, t_m))
+            next_att = t_g + 1.0 / (15.0 * rate_vehicle)
+        t_g = round(t_g + 0.001, 6)
+    return cs, out
+
+
+def test_a_vehicle_clock_at_half_our_rate_is_tracked_between_replies():
+    """ArduPilot SITL at half real time on a saturated machine: its clock falls 0.5 s behind ours
+    every second. Held constant between 1 Hz replies, the offset made its attitude stamps up to
+    0.5 s late, then stepped them (a 0.54 s gap in the attitude history, `no_attitude`, the
+    flow-quality failsafe). Tracked, the drift is found within a few replies, the replies come
+    every 0.2 s, and every stamp is within 20 ms of the truth."""
+    cs, out = _drifting_link(0.5, 20.0)
+    assert cs.drifting and cs.drift_rate == pytest.approx(0.5, abs=0.01)
+    late = [(t, m) for t, m in out if t >= 105.0]
+    assert max(abs(m - t) for t, m in late) < 0.02
+    gaps = np.diff([m for _, m in late])
+    assert gaps.max() < 1.0 / 7.5 + 0.03  # 15 Hz of vehicle time = 7.5 Hz of ours
+    assert cs.reboots == 0 and cs.out_of_order == 0
+
+
+def test_a_fast_vehicle_clock_is_tracked_too():
+    """A simulator catching up (its clock faster than ours): the offset falls; tracked alike."""
+    cs, out = _drifting_link(1.25, 12.0, jitter_s=0.005, seed=2)
+    assert cs.drifting and cs.drift_rate == pytest.approx(-0.25, abs=0.01)
+    assert max(abs(m - t) for t, m in out if t >= 106.0) < 0.02
+
+
+def test_a_real_crystal_and_queueing_jitter_are_no_drift():
+    """A clock off by 100 ppm, replies queued up to 20 ms: never drifting, one reply a second,
+    the offset within a millisecond."""
+    cs, out = _drifting_link(1.0 + 1e-4, 30.0, jitter_s=0.02, seed=5)
+    assert not cs.drifting and cs.drift_rate == 0.0
+    assert max(abs(m - t) for t, m in out if t >= 105.0) < 0.025
+
+
+def test_one_clock_step_is_no_drift():
+    """A stalled simulator steps its clock once (0.3 s): followed at the next reply, as before,
+    and no drift is made of it (the replies on either side agree among themselves)."""
+    cs = ClockSync(window=16)
+    for k in range(8):
+        exchange(cs, 100.0 + k, 50.0, 0.002, 0.002)
+    for k in range(8):
+        exchange(cs, 108.0 + k, 50.3, 0.002, 0.002)
+        assert not cs.drifting
+    assert cs.offset == pytest.approx(50.3, abs=1e-6) and cs.reboots == 0

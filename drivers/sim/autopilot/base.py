@@ -91,7 +91,16 @@ class EmulatorBase:
     def clock_s(self) -> float:
         """The vehicle's clock as it reports it: ``time_boot_s`` plus the runner's slips since boot
         (the emulator's own schedules stay on ``time_boot_s``: no physics ran in a slip)."""
-        return self.time_boot_s + (self.clock_slip_s - self._slip_at_boot_s)
+        return self._reported(self.time_boot_s + (self.clock_slip_s - self._slip_at_boot_s))
+
+    def _reported(self, t_clock_s: float) -> float:
+        """A clock reading (boot time plus the slips) as the vehicle reports it: its time since
+        boot at ``sim.autopilot.clock_rate``, the slips as they are."""
+        rate = self.apc.clock_rate
+        if rate == 1.0:
+            return t_clock_s
+        slips = self.clock_slip_s - self._slip_at_boot_s
+        return rate * (t_clock_s - slips) + slips
 
     @property
     def estimator_ready(self) -> bool:
@@ -268,7 +277,7 @@ class EmulatorBase:
                 rt = self.realtime_clock
                 # the runner's clock between ticks has the slips in it already
                 t_now = t + self.clock_slip_s if rt is None else rt() - self._boot_origin_s
-                t_now -= self._slip_at_boot_s
+                t_now = self._reported(t_now - self._slip_at_boot_s)
                 self.ep.send(self.ep.mav.timesync_encode(max(1, int(t_now * 1e9)), m.ts1))
         elif kind == "PING":
             if m.target_system == 0:
