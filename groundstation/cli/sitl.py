@@ -185,6 +185,14 @@ class SitlRun:
                        "stack_start_s": round(t_up, 2), "armed_after_s": _armed_after(run, t0),
                        "physics": dict(stack.bridge.status) if stack.bridge else {},
                        "ap_params": dict(self.options.ap_params)}
+        rt = rep["sitl"]["physics"].get("realtime_factor")
+        if rt is not None and not 0.9 <= rt <= 1.1:
+            # the vehicle's clock drift is tracked (drivers/clocksync.py), but what it reports
+            # (speeds, rates) is per its own second: a flight that fell this far behind the wall
+            # clock measures the machine's load as much as the ground station
+            rep["sitl"]["warning"] = (f"SITL ran at {rt:.2f}x real time over the flight (the "
+                                      "machine could not keep up)")
+            log.warning("%s", rep["sitl"]["warning"])
         return rep
 
     def close(self) -> None:

@@ -175,7 +175,7 @@ def test_paper_experiment_converges_through_real_arducopter(tmp_path):
     assert health.counters["signed_accepted"] > 1000 and health.counters["bad_signature"] == 0
     assert rep["collided"] is False, rep.get("collision")
     assert rep["exit_reason"] == "completed", (rep["exit_reason"], rep["plan_detail"],
-                                               rep["failsafes"])
+                                               rep["failsafes"], rep["sitl"].get("warning"))
     assert rep["d_star_m"] is not None and abs(rep["d_final_rel_error"]) < 0.10, rep
 
 
