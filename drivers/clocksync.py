@@ -161,7 +161,11 @@ class ClockSync:
         self._update()
         self._fit_rate()
         if self._rate != 0.0:
-            self._offset = offset  # a drifting offset: the newest reply, not the window's median
+            # a drifting offset: the newest reply holds, not the window's median (nor, once the
+            # drift ends, the median of replies from while it lasted)
+            self._samples.clear()
+            self._samples.append(sample)
+            self._offset, self._rtt = offset, rtt
         return True
 
     def _fit_rate(self) -> None:
@@ -190,7 +194,14 @@ class ClockSync:
                 return  # provably back the other way: no drift
             proven += step > bound
         if proven >= 2:
-            self._rate = net / span
+            # the rate now: the median slope of the newest replies (a drift that ends, or whose
+            # rate changes with the machine's load, is followed within a few replies)
+            last = pts[-5:]
+            slopes = sorted((b.offset_s - a.offset_s) / (b.t_recv_s - a.t_recv_s)
+                            for a, b in zip(last, last[1:], strict=False)
+                            if b.t_recv_s > a.t_recv_s)
+            rate = slopes[len(slopes) // 2] if slopes else net / span
+            self._rate = rate if rate != 0.0 else sign * DRIFT_MIN
 
     @staticmethod
     def _agrees(offset_a: float, rtt_a: float, offset_b: float, rtt_b: float) -> bool:

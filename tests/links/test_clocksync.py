@@ -252,3 +252,31 @@ def test_one_clock_step_is_no_drift():
         exchange(cs, 108.0 + k, 50.3, 0.002, 0.002)
         assert not cs.drifting
     assert cs.offset == pytest.approx(50.3, abs=1e-6) and cs.reboots == 0
+
+
+def test_a_drift_that_ends_leaves_no_stale_offset():
+    """SITL at half real time for 8 s, then on time again: during the drift and after it every
+    stamp stays within 30 ms of the truth (the window's median must not bring back an offset from
+    while it drifted), and the drift is over within the fit window."""
+    cs = ClockSync(window=16)
+    out = []
+
+    def tv(t_g: float) -> float:  # half rate from 102 to 110, then 1:1 again
+        return 40.0 + (t_g - 100.0) - 0.5 * min(max(t_g - 102.0, 0.0), 8.0)
+
+    t_g, next_ts, next_att = 100.0, 100.0, 100.0
+    while t_g < 125.0:
+        if t_g >= next_ts:
+            ts1 = cs.request(t_g)
+            cs.on_reply(int(round(tv(t_g + 0.002) * 1e9)), ts1, t_g + 0.004)
+            next_ts = t_g + (0.2 if cs.drifting else 1.0)
+        if t_g >= next_att:
+            t_m = cs.stamp("ATTITUDE", tv(t_g), t_g + 0.002)
+            assert t_m is not None
+            out.append((t_g, t_m))
+            next_att = t_g + 1.0 / 15.0
+        t_g = round(t_g + 0.001, 6)
+    during = [abs(m - t) for t, m in out if 106.0 <= t < 110.0]
+    after = [abs(m - t) for t, m in out if 111.0 <= t]
+    assert max(during) < 0.03 and max(after) < 0.03, (max(during), max(after))
+    assert not cs.drifting and cs.reboots == 0
