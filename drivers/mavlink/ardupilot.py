@@ -39,6 +39,7 @@ from numpy.typing import NDArray
 
 from drivers.mavlink.codec import MAVLinkMessage, mav, msg_id
 from drivers.mavlink.commands import ArduPilotCommands
+from drivers.mavlink.forward import Forwarder
 from drivers.mavlink.modes import copter_mode, px4_mode
 from drivers.mavlink.params import ArduPilotParams
 from drivers.mavlink.session import IMU_NAMES, RAW_CAPACITY, MavlinkSession
@@ -82,10 +83,12 @@ def _version_text(v: int) -> str:
 
 class ArduPilotLink:
     """See the module docstring. ``source`` is a connection string or a ready transport;
-    ``raw_capacity`` bounds the messages kept for :meth:`take_messages`."""
+    ``raw_capacity`` bounds the messages kept for :meth:`take_messages`; ``forward``: second
+    ground stations on this link (:mod:`drivers.mavlink.forward`), opened by :meth:`connect`."""
 
     def __init__(self, source: str | ByteTransport, clock: Clock, cfg: LinkConfig | None = None, *,
-                 threaded: bool = True, raw_capacity: int = RAW_CAPACITY):
+                 threaded: bool = True, raw_capacity: int = RAW_CAPACITY,
+                 forward: Forwarder | None = None):
         self.cfg = cfg or LinkConfig()
         self.clock = clock
         self._source = source
@@ -106,6 +109,10 @@ class ArduPilotLink:
         self._hover: tuple[float, float] | None = None
         self._limits: ControlLimits | None = None
         self._targets_sent = 0
+        self._last_target_s: float | None = None
+        self._forward = forward
+        self._held_for_pilot = 0
+        """attitude targets not sent: a forwarded GCS (the pilot) switched the mode"""
         self._firmware = ""
 
     # --- the parts ----------------------------------------------------------------------------
@@ -138,19 +145,34 @@ class ArduPilotLink:
                 transport = open_transport(src, self.cfg.baud) if isinstance(src, str) else src
             except OSError as exc:  # refused, no such device, address in use
                 raise LinkLost(f"cannot open {src}: {exc}") from exc
+            fw = self._forward
+            if fw is not None:
+                try:
+                    fw.open()
+                except OSError as exc:
+                    if isinstance(src, str):
+                        transport.close()
+                    raise LinkLost(str(exc)) from exc
             s = MavlinkSession(transport, self.clock, self.cfg, threaded=self._threaded,
                                on_reboot=self._on_reboot, raw_capacity=self._raw_capacity)
             s.register("HEARTBEAT", self._on_heartbeat)
             s.register("AUTOPILOT_VERSION", self._on_version)
             self._commands = ArduPilotCommands(s, self.clock, self.cfg, status=lambda: self._status,
                                                pending_mode=self._pending_mode,
-                                               pending_arm=self._pending_arm)
+                                               pending_arm=self._pending_arm,
+                                               pilot=None if fw is None else fw.pilot_switch)
             self._params = ArduPilotParams(s, self.clock, self.cfg)
             self._s = s
             key = self._key()
             if key is not None and not self.cfg.signing_setup:
                 s.enable_signing(key)  # the vehicle already has the key: sign from the first byte
             s.start()
+            if fw is not None:
+                fw.attach(s.send, commanding=self._commanding, now=self.clock.now,
+                          threaded=self._threaded, after_mode=lambda: s.command_long(
+                              mav.MAV_CMD_REQUEST_MESSAGE, [mav.MAVLINK_MSG_ID_HEARTBEAT]))
+                s.forward = fw
+                fw.start()
         s = self._s
         s.send_heartbeat()
         found = s.wait_until(lambda: s.first_heartbeat is not None, timeout)
@@ -219,6 +241,14 @@ class ArduPilotLink:
         if self._s is not None:
             self._s.stop()
             self._s.transport.close()
+        if self._forward is not None:
+            self._forward.close()
+
+    def _commanding(self) -> bool:
+        """We sent an attitude target less than ``forward_guard_s`` ago (a forward's set-points
+        are refused meanwhile)."""
+        t = self._last_target_s
+        return t is not None and self.clock.now() - t <= self.cfg.forward_guard_s
 
     @property
     def identity(self) -> VehicleIdentity | None:
@@ -392,6 +422,9 @@ class ArduPilotLink:
         ``encode_s`` covers the gate, the thrust map and packing, ``write_s`` the transport write."""
         t0 = time.perf_counter()
         s = self.session
+        if self._forward is not None and self._forward.pilot_switch.holds_targets:
+            self._held_for_pilot += 1  # the pilot's switch wins, before its HEARTBEAT shows it
+            return SendTiming(time.perf_counter() - t0, 0.0, ())
         g, thr = self._gated(cmd)
         if g.violations:
             with s.lock:
@@ -406,6 +439,7 @@ class ArduPilotLink:
         encode_s = time.perf_counter() - t0
         write_s = s.send(raw)
         self._targets_sent += 1
+        self._last_target_s = self.clock.now()
         return SendTiming(encode_s, write_s, g.violations)
 
     # --- time, status, health -----------------------------------------------------------------
@@ -431,6 +465,8 @@ class ArduPilotLink:
                      bad_signature=s.codec.bad_signature, signed_accepted=s.codec.signed_accepted)
             if s.kernel_dropped is not None:
                 c["kernel_dropped"] = s.kernel_dropped
+            if self._forward is not None:
+                c.update(self._forward.counters(), targets_held_for_pilot=self._held_for_pilot)
             invalid = (c["foreign_system"] + c["nonfinite"] + c["implausible"]
                        + c["out_of_order"] + c["handler_errors"] + c["spoofed_source"])
             hb_age = math.inf if s.last_hb_s is None else now - s.last_hb_s

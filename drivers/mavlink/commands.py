@@ -4,7 +4,9 @@ take-off. A refusal carries the STATUSTEXT reasons ArduPilot printed after the c
 checks say why).
 
 Owns the COMMAND_ACK table (registered with the session) and sets the mode and arming expectations
-that the link's HEARTBEAT handler claims; reads the vehicle status through a callable.
+that the link's HEARTBEAT handler claims; reads the vehicle status through a callable. With a
+second ground station forwarded (:mod:`drivers.mavlink.forward`), a mode change of the pilot's
+there ends our own mode change: no resend, no wait for its HEARTBEAT (the pilot wins).
 """
 
 from __future__ import annotations
@@ -12,6 +14,7 @@ from __future__ import annotations
 from collections.abc import Callable
 
 from drivers.mavlink.codec import MAVLinkMessage, mav
+from drivers.mavlink.forward import PilotSwitch
 from drivers.mavlink.modes import COPTER_MODES
 from drivers.mavlink.session import MavlinkSession
 from drivers.pending import PendingChange
@@ -35,13 +38,15 @@ class ArduPilotCommands:
 
     def __init__(self, session: MavlinkSession, clock: Clock, cfg: LinkConfig, *,
                  status: Callable[[], VehicleStatus | None],
-                 pending_mode: PendingChange[FlightMode], pending_arm: PendingChange[bool]):
+                 pending_mode: PendingChange[FlightMode], pending_arm: PendingChange[bool],
+                 pilot: PilotSwitch | None = None):
         self._s = session
         self._clock = clock
         self._cfg = cfg
         self._status = status
         self._pending_mode = pending_mode
         self._pending_arm = pending_arm
+        self._pilot = pilot
         self._acks: dict[int, tuple[int, float]] = {}
         """MAV_CMD → (MAV_RESULT, ground time) of the latest COMMAND_ACK for us"""
         session.register("COMMAND_ACK", self._on_ack)
@@ -51,12 +56,16 @@ class ArduPilotCommands:
             return
         self._acks[int(m.command)] = (int(m.result), t)
 
-    def command(self, cmd: int, params: list[float], timeout_s: float) -> int | None:
-        """COMMAND_LONG with resends; the final MAV_RESULT, or None without an ACK."""
+    def command(self, cmd: int, params: list[float], timeout_s: float,
+                give_up: Callable[[], bool] | None = None) -> int | None:
+        """COMMAND_LONG with resends; the final MAV_RESULT, or None without an ACK (or once
+        ``give_up()``, checked before each resend)."""
         s = self._s
         s.ensure_alive()
         deadline = self._clock.now() + timeout_s
         for attempt in range(self._cfg.command_retries + 1):
+            if attempt and give_up is not None and give_up():
+                return None
             t_sent = self._clock.now()
             with s.lock:
                 self._acks.pop(cmd, None)
@@ -117,14 +126,29 @@ class ArduPilotCommands:
         with s.lock:
             self._pending_mode.expect(mode, t0 + max(timeout_s, self._cfg.mode_confirm_timeout_s)
                                       + 1.0)
+        pilot = self._pilot
+        if pilot is not None:
+            pilot.ours(t0)
+
+        def overruled() -> bool:
+            return pilot is not None and pilot.since(t0) is not None
+
         res = self.command(mav.MAV_CMD_DO_SET_MODE,
-                           [mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, number], timeout_s)
+                           [mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, number], timeout_s, overruled)
+        if pilot is not None and (theirs := pilot.since(t0)) is not None:
+            return CommandResult(False, res, (f"mode {mode.value}: the pilot switched to "
+                                              f"{theirs.value} (forwarded ground station)",))
         result = self._result(res, t0, f"mode {mode.value}")
         if not result.accepted:
             return result
         s.command_long(mav.MAV_CMD_REQUEST_MESSAGE, [mav.MAVLINK_MSG_ID_HEARTBEAT])
-        ok = s.wait_until(lambda: (st := self._status()) is not None and st.custom_mode == number,
-                          self._cfg.mode_confirm_timeout_s)
+        ok = s.wait_until(lambda: ((st := self._status()) is not None and st.custom_mode == number)
+                          or overruled(), self._cfg.mode_confirm_timeout_s)
+        if overruled():
+            theirs = pilot.since(t0) if pilot is not None else None
+            return CommandResult(False, res, (f"mode {mode.value}: the pilot switched to "
+                                              f"{theirs.value if theirs else '?'} (forwarded "
+                                              "ground station)",))
         if not ok:
             return CommandResult(False, res, (f"mode {mode.value} accepted but not shown by the "
                                               "HEARTBEAT",))

@@ -39,6 +39,7 @@ from drivers.handover import take_all
 from drivers.mavlink import decode
 from drivers.mavlink.codec import MavCodec, MAVLinkMessage, mav
 from drivers.mavlink.dedupe import DuplicateFilter
+from drivers.mavlink.forward import Forwarder
 from drivers.mavlink.seqloss import SeqLoss
 from drivers.mavlink.signing import wall_timestamp
 from drivers.mavlink.vehicle_lock import Address, VehicleLock
@@ -133,6 +134,9 @@ class MavlinkSession:
         self._running = False
         self._handlers: dict[str, Handler] = {}
         self._on_reboot = on_reboot
+        self.forward: Forwarder | None = None
+        """second ground stations: each vehicle message goes to them (:meth:`_dispatch`); in
+        lockstep their messages are delivered by :meth:`service`"""
 
     # the locked vehicle, as the driver's parts ask for it
     @property
@@ -260,19 +264,24 @@ class MavlinkSession:
                 with self.lock:
                     for m in msgs:
                         self._dispatch(m, now, addr)
+        if self.forward is not None and not self.threaded:
+            self.forward.pump()
         with self.lock:
             if batches:
                 self.changed.notify_all()
             self._periodic(now)
 
     def _dispatch(self, m: MAVLinkMessage, t: float, addr: Address | None = None) -> None:
-        self._keep(False, t, bytes(m.get_msgbuf()))
+        raw = bytes(m.get_msgbuf())
+        self._keep(False, t, raw)
         if not self.vehicle.admit(m, addr, t):
             return
         src, comp, kind = m.get_srcSystem(), m.get_srcComponent(), m.get_type()
         if self._dups.is_duplicate((src, comp, m.get_seq(), m.get_msgId(), m.get_crc()), t):
             self.counters["duplicates"] += 1
             return
+        if self.forward is not None:
+            self.forward.from_vehicle(raw)
         self.seq.see(src, comp, m.get_seq())
         self.messages_received += 1
         self.last_rx_s = t

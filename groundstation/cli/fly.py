@@ -14,6 +14,7 @@ from groundstation.cli.sim import (
     add_common,
     dashboard_banner,
     finish_report,
+    forward_overrides,
     parse_web,
     raise_priority,
     run_dir,
@@ -134,6 +135,7 @@ def run(args: argparse.Namespace) -> int:
         overrides.append(f"camera.file={json.dumps(str(args.camera))}")
     if args.autopilot:
         overrides.append(f"link.autopilot={args.autopilot}")
+    overrides += forward_overrides(args)
     cfg = load_config(args.config, overrides)
     plan = None
     if args.plan:

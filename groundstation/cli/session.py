@@ -20,8 +20,9 @@ from typing import Any
 import numpy as np
 
 from drivers.mavlink.ardupilot import ArduPilotLink
+from drivers.mavlink.forward import Forwarder
 from groundstation.cli.simvehicle import SimTruth, SimulatedVehicle, SimVehicle
-from groundstation.config import Config
+from groundstation.config import Config, ConfigError
 from groundstation.config.link import AutopilotFlavour
 from groundstation.config.sections import SlopeMode
 from groundstation.core.velocity_bias import summary as velocity_bias_summary
@@ -38,14 +39,27 @@ log = logging.getLogger(__name__)
 
 
 def make_link(cfg: Config, source: Any, clock: Clock, *, threaded: bool = True) -> VehicleLink:
-    """ArduPilot (pymavlink) or PX4 (mavsdk) driver, by ``cfg.link.autopilot``."""
+    """ArduPilot (pymavlink) or PX4 (mavsdk) driver, by ``cfg.link.autopilot``, with the forwards
+    of ``cfg.link.forward`` (``ConfigError`` for a bad URL, or with PX4)."""
     if cfg.link.autopilot is AutopilotFlavour.PX4:
         from drivers.px4.link import Px4Link
 
+        if cfg.link.forward:
+            raise ConfigError(
+                "link.forward (--forward) is not available with the PX4 driver: MAVSDK owns its "
+                "link and MAVSDK-Python gives no raw byte access to forward; connect the second "
+                "ground station to PX4 itself (it serves GCS links on its own, e.g. SITL's UDP "
+                "18570 / 14550)")
         if not isinstance(source, str):
             raise ValueError("the PX4 driver needs a connection URL (no lockstep)")
         return Px4Link(source, clock, cfg.link)
-    return ArduPilotLink(source, clock, cfg.link, threaded=threaded)
+    forward = None
+    if cfg.link.forward:
+        try:
+            forward = Forwarder(cfg.link.forward, cfg.link)
+        except ValueError as exc:
+            raise ConfigError(f"link.forward: {exc}") from exc
+    return ArduPilotLink(source, clock, cfg.link, threaded=threaded, forward=forward)
 
 
 def make_video(source: str | int, clock: Clock, cfg: Config) -> VideoSource:
@@ -218,6 +232,9 @@ class FlightRun:
             "video_latency": latency_summary(app.pipeline.vision.latency_status, app.latency_at_engage,
                                              sup.excitation.runs, app.t_start_s),
         }
+        if self.cfg.link.forward:  # the second ground stations: what passed, what was refused
+            extra["forward"] = {k: v for k, v in app.link.health().counters.items()
+                                if k.startswith("forward_") or k == "targets_held_for_pilot"}
         if self.sim is not None:
             extra["hover_throttle_true"] = self.sim.hover_throttle_true
             extra["collision"] = self.sim.collision

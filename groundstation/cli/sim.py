@@ -23,6 +23,10 @@ OK_EXITS = {ExitReason.COMPLETED.value}
 
 
 def add_common(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--forward", action="append", default=[], metavar="URL",
+                   help="a second ground station on the vehicle's link (repeatable): "
+                        "udpout:127.0.0.1:14551 for QGroundControl, tcpin:0.0.0.0:5763, ... "
+                        "(link.forward; ArduPilot only)")
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                    help="override a config value (dotted key), repeatable")
     p.add_argument("--log-dir", type=Path, help="write the flight log into a new folder under DIR")
@@ -41,6 +45,12 @@ class _RemovedWebToken(argparse.Action):
             "history): set the environment variable GS_WEB_TOKEN, or name a file with "
             "--set web.token_file=PATH; with neither, a token is made for the run and printed"
         )
+
+
+def forward_overrides(args: argparse.Namespace) -> list[str]:
+    """``--forward URL`` (repeatable) as the ``link.forward`` override."""
+    urls = list(getattr(args, "forward", None) or [])
+    return [f"link.forward={json.dumps(urls)}"] if urls else []
 
 
 def dashboard_banner(d: Any) -> str:
@@ -145,6 +155,7 @@ def run(args: argparse.Namespace) -> int:
     overrides = list(args.overrides)
     if args.seed is not None:
         overrides.append(f"sim.seed={args.seed}")
+    overrides += forward_overrides(args)
     cfg = load_scenario(args.scenario, overrides)
     if not args.lockstep:
         raise_priority()  # inherited by the simulator's process

@@ -31,7 +31,14 @@ from drivers.sitl.process import DEFAULT_PARM, SitlError
 from drivers.sitl.stack import SitlStack, SitlStackOptions
 from groundstation.cli.exits import ExitCode
 from groundstation.cli.session import FlightRun, open_app, plan_duration_s
-from groundstation.cli.sim import add_common, dashboard_banner, finish_report, parse_web, run_dir
+from groundstation.cli.sim import (
+    add_common,
+    dashboard_banner,
+    finish_report,
+    forward_overrides,
+    parse_web,
+    run_dir,
+)
 from groundstation.cli.simvehicle import SimTruth, truth_point
 from groundstation.config import Config, ConfigError, load_scenario
 from groundstation.config.root import scenario_path
@@ -229,7 +236,7 @@ def _armed_after(run: FlightRun, t0: float) -> float | None:
 def run(args: argparse.Namespace) -> int:
     binary = resolve_binary(args.arducopter)
     scenario_path(args.scenario)  # unknown scenario: a clear error before anything starts
-    overrides = sitl_overrides(list(args.overrides))
+    overrides = sitl_overrides(list(args.overrides)) + forward_overrides(args)
     cfg = load_scenario(args.scenario, overrides)
     ap_params = parse_ap_params(args.ap_param)
     log_dir = run_dir(args.log_dir, cfg.name, cfg)

@@ -58,6 +58,16 @@ class LinkConfig:
             "over a link you trust: USB or a wired bench), then require signed traffic")
     connect_timeout_s: float = param(10.0, lo=0.5, hi=300.0, unit="s",
                                      doc="wait for the autopilot's first HEARTBEAT")
+    forward: tuple[str, ...] = param(
+        (),
+        doc="second ground stations on the same link (`--forward URL`, repeatable): "
+            "udpout:HOST:PORT, udpin:HOST:PORT, tcpin:HOST:PORT, tcp:HOST:PORT. Every vehicle "
+            "message goes to each unchanged; theirs go to the vehicle, but set-points "
+            "(SET_ATTITUDE_TARGET, SET_POSITION_TARGET_*) are refused while we command and "
+            "stream-rate requests always (ArduPilot only; drivers/mavlink/forward.py)")
+    forward_guard_s: float = param(
+        1.0, lo=0.0, hi=60.0, unit="s",
+        doc="a forward's set-points are refused until this long after our last attitude target")
 
     # --- telemetry rates (SET_MESSAGE_INTERVAL) -------------------------------------------------
     imu_rate_hz: float = param(15.0, lo=1.0, hi=250.0, unit="Hz",
