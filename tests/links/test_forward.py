@@ -4,11 +4,13 @@ pilot's mode change, a forward that never reads, bad URLs; the CLI's --forward."
 from __future__ import annotations
 
 import socket
+import threading
 import time
 
 import numpy as np
 import pytest
 
+from drivers.clock import MonotonicClock
 from drivers.mavlink import ArduPilotLink
 from drivers.mavlink.codec import MavCodec, mav
 from drivers.mavlink.forward import Forwarder, Kind, PilotSwitch, classify, requested_copter_mode
@@ -185,3 +187,60 @@ def test_the_pilots_mode_change_on_a_forward_wins_at_once_and_holds_our_targets(
 def _port(fw: Forwarder) -> int:
     """Where the udpout forward sends from (the second GCS answers there)."""
     return fw.forwards[0].transport.local_port  # type: ignore[attr-defined]
+
+
+def test_vehicle_frames_reach_the_forward_byte_for_byte_signed_ones_included_strangers_not():
+    def udp() -> socket.socket:
+        s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        s.bind(("127.0.0.1", 0))
+        s.settimeout(2.0)
+        return s
+
+    vehicle, spoofer, gcs2, probe = udp(), udp(), udp(), udp()
+    gs_port = probe.getsockname()[1]
+    probe.close()
+    plain, signed = MavCodec(1, 1), MavCodec(1, 1)
+    signed.enable_signing(bytes(range(32)), 10**12)
+    hb = plain.encode("heartbeat", 2, 3, 89, 20, 4)
+    fw = Forwarder([f"udpout:127.0.0.1:{gcs2.getsockname()[1]}"], LinkConfig())
+    link = ArduPilotLink(f"udpin:127.0.0.1:{gs_port}", MonotonicClock(), LinkConfig(), forward=fw)
+    try:
+        stop = threading.Event()
+
+        def beat() -> None:  # the vehicle's heartbeat until the link has locked on it
+            while not stop.wait(0.05):
+                vehicle.sendto(hb, ("127.0.0.1", gs_port))
+
+        threading.Thread(target=beat, daemon=True).start()
+        link.connect(5.0)
+        stop.set()
+        frames = [plain.encode("attitude", 5, 0.1, 0.2, 0.3, 0.0, 0.0, 0.0),
+                  signed.encode("attitude", 6, 0.1, 0.2, 0.3, 0.0, 0.0, 0.0),
+                  signed.encode("statustext", 6, b"signed, forwarded as it is")]
+        stranger = MavCodec(7, 1).encode("attitude", 7, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+        spoofed = plain.encode("attitude", 8, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+        time.sleep(0.2)
+        gcs2.settimeout(0.1)
+        try:
+            while True:
+                gcs2.recv(65535)  # what came before
+        except TimeoutError:
+            pass
+        for f in frames:
+            vehicle.sendto(f, ("127.0.0.1", gs_port))
+        vehicle.sendto(stranger, ("127.0.0.1", gs_port))  # another system: not the vehicle
+        spoofer.sendto(spoofed, ("127.0.0.1", gs_port))  # the vehicle's ids, another address
+        vehicle.sendto(frames[0], ("127.0.0.1", gs_port))  # a duplicate: not forwarded twice
+        got = []
+        try:
+            while True:
+                got.append(gcs2.recv(65535))
+        except TimeoutError:
+            pass
+        got = [g for g in got if g != hb]
+        assert got == frames
+        assert link.health().counters["spoofed_source"] >= 1
+    finally:
+        link.close()
+        for s in (vehicle, spoofer, gcs2):
+            s.close()
