@@ -47,9 +47,9 @@ def make_link(cfg: Config, source: Any, clock: Clock, *, threaded: bool = True) 
         if cfg.link.forward:
             raise ConfigError(
                 "link.forward (--forward) is not available with the PX4 driver: MAVSDK owns its "
-                "link and MAVSDK-Python gives no raw byte access to forward; connect the second "
-                "ground station to PX4 itself (it serves GCS links on its own, e.g. SITL's UDP "
-                "18570 / 14550)")
+                "link and hands messages over as decoded fields (mavlink_direct), not as the "
+                "vehicle's bytes; connect the second ground station to PX4 itself, which serves "
+                "GCS links of its own (SITL: UDP 14550)")
         if not isinstance(source, str):
             raise ValueError("the PX4 driver needs a connection URL (no lockstep)")
         return Px4Link(source, clock, cfg.link)
