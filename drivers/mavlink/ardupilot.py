@@ -355,6 +355,8 @@ class ArduPilotLink:
         prev = self._status
         self._status = st
         s.samples.append(st)
+        if self._forward is not None and self._forward.pilot_switch.seen(mode, t):
+            log.warning("the forwarded GCS's mode change did not take: attitude targets again")
         if prev is None:
             return
         if prev.custom_mode != st.custom_mode:

@@ -27,7 +27,9 @@
   - *mode changes* (SET_MODE; COMMAND_LONG/INT DO_SET_MODE): always pass, first recorded in the
     :class:`PilotSwitch` as the pilot's. Until we ask for a mode ourselves, the link then sends
     no attitude target (unless the pilot chose GUIDED_NOGPS) and stops resending its own mode
-    change, so the pilot wins even before the vehicle's HEARTBEAT shows the new mode. Right
+    change, so the pilot wins even before the vehicle's HEARTBEAT shows the new mode (a
+    HEARTBEAT more than :data:`PILOT_REFUSED_S` later still in GUIDED_NOGPS means the vehicle
+    refused the change: the hold ends, our targets flow again). Right
     after it, the link asks for a HEARTBEAT (REQUEST_MESSAGE): the supervisor sees the new mode
     one round trip later, not up to a heartbeat period (1 s) later, and takes it as the pilot's
     (a mode it did not ask for).
@@ -61,6 +63,11 @@ log = logging.getLogger(__name__)
 SETPOINTS = frozenset({"SET_ATTITUDE_TARGET", "SET_POSITION_TARGET_LOCAL_NED",
                        "SET_POSITION_TARGET_GLOBAL_INT", "SET_ACTUATOR_CONTROL_TARGET"})
 """messages a forward may not send while the ground station commands"""
+
+PILOT_REFUSED_S = 1.0
+"""a HEARTBEAT this long after the pilot's mode change still showing GUIDED_NOGPS: the vehicle
+refused it (a bad mode number), and our targets flow again (the one asked for right after the
+change comes one round trip later)"""
 
 INBOUND_CAPACITY = 1000
 """lockstep: a forward's messages waiting for the next service(); beyond, dropped and counted"""
@@ -119,6 +126,16 @@ class PilotSwitch:
         holds our targets."""
         self._ours_s = t_s
 
+    def seen(self, mode: FlightMode, t_s: float) -> bool:
+        """The vehicle reports ``mode`` at ``t_s``: when the pilot's change was refused (still
+        GUIDED_NOGPS :data:`PILOT_REFUSED_S` after it) the hold ends; True then."""
+        p = self._latest
+        if self.holds_targets and p is not None and mode is FlightMode.GUIDED_NOGPS \
+                and t_s - p[1] > PILOT_REFUSED_S:
+            self._ours_s = t_s
+            return True
+        return False
+
     def since(self, t_s: float) -> FlightMode | None:
         """The mode the pilot asked for at or after ``t_s``, else None."""
         p = self._latest
@@ -172,13 +189,15 @@ class Forwarder:
         """guards the counters and the inbound queue (forward thread against the session's)"""
         self._thread: threading.Thread | None = None
         self._running = False
+        self._closed = False
 
     # --- lifecycle ----------------------------------------------------------------------------
 
     def open(self) -> None:
         """Open every forward's transport (``OSError`` naming the URL: port in use, refused)."""
-        if self.forwards:
+        if self.forwards and not self._closed:
             return
+        self._closed = False
         if self._given is not None:
             self.forwards = [_Forward(t.url, t) for t in self._given]
             return
@@ -216,6 +235,7 @@ class Forwarder:
             self._thread = None
         for f in self.forwards:
             f.transport.close()
+        self._closed = True
 
     # --- vehicle → forwards -------------------------------------------------------------------
 
@@ -226,7 +246,7 @@ class Forwarder:
             before = f.write_errors_now()
             try:
                 f.transport.write(raw)
-            except (OSError, RuntimeError, KeyError) as exc:  # a transport must not stop the reader
+            except (OSError, RuntimeError, KeyError, AttributeError) as exc:  # never stop the reader
                 f.counts["write_errors"] += 1
                 log.debug("forward %s: write failed: %r", f.url, exc)
                 continue
@@ -238,18 +258,24 @@ class Forwarder:
 
     def _reader(self) -> None:
         while self._running:
-            per = 0.02 / max(1, len(self.forwards))
-            for f in self.forwards:
-                try:
-                    f.transport.wait(per)
-                    data = f.transport.read()
-                except (OSError, ValueError) as exc:
-                    log.debug("forward %s: read failed: %r", f.url, exc)
-                    continue
-                if data:
-                    self._received(f, data)
-            if self._threaded:
-                self.pump()
+            try:
+                self._read_once()
+            except Exception:  # the forwards' reader must survive anything; bugs are logged
+                log.exception("forward reader error")
+
+    def _read_once(self) -> None:
+        per = 0.02 / max(1, len(self.forwards))
+        for f in self.forwards:
+            try:
+                f.transport.wait(per)
+                data = f.transport.read()
+            except (OSError, ValueError) as exc:
+                log.debug("forward %s: read failed: %r", f.url, exc)
+                continue
+            if data:
+                self._received(f, data)
+        if self._threaded:
+            self.pump()
 
     def _received(self, f: _Forward, data: bytes) -> None:
         msgs = f.codec.decode(data)

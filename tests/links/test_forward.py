@@ -7,7 +7,6 @@ import socket
 import threading
 import time
 
-import numpy as np
 import pytest
 
 from drivers.clock import MonotonicClock
@@ -69,6 +68,10 @@ def test_pilot_switch_holds_targets_until_we_ask_for_a_mode():
     assert not p.holds_targets
     p.pilot(FlightMode.GUIDED_NOGPS, 4.0)  # the pilot handing it back to us holds nothing
     assert not p.holds_targets
+    p.pilot(FlightMode.UNKNOWN, 5.0)  # a mode number the vehicle will refuse
+    assert p.holds_targets and not p.seen(FlightMode.GUIDED_NOGPS, 5.5)  # not yet: its answer
+    assert not p.seen(FlightMode.LAND, 6.5) and p.holds_targets
+    assert p.seen(FlightMode.GUIDED_NOGPS, 6.5) and not p.holds_targets  # refused: ours again
 
 
 def test_bad_forward_urls_and_px4_are_refused_with_the_reason():
@@ -178,7 +181,18 @@ def test_the_pilots_mode_change_on_a_forward_wins_at_once_and_holds_our_targets(
         sent = link.health().targets_sent
         rig.fly(0.2, lambda: rig.world.hover_thrust_n)
         assert link.health().targets_sent > sent
-        assert np.isfinite(rig.height())
+        # a mode the vehicle refuses holds our targets only until a HEARTBEAT shows it did not take
+        gcs2.sendto(GCS2.encode("command_long", 1, 1, mav.MAV_CMD_DO_SET_MODE, 0, 1, 77,
+                                0, 0, 0, 0, 0), ("127.0.0.1", _port(fw)))
+        deadline = time.monotonic() + 5.0
+        while fw.counters()["forward_mode_changes"] < 2 and time.monotonic() < deadline:
+            rig.fly(0.05, lambda: rig.world.hover_thrust_n)
+        held = link.health().counters["targets_held_for_pilot"]
+        rig.fly(2.5, lambda: rig.world.hover_thrust_n)
+        h = link.health()
+        assert h.counters["targets_held_for_pilot"] > held and h.targets_sent > sent + 10
+        assert link.status is not None and link.status.mode is FlightMode.GUIDED_NOGPS
+        assert abs(rig.height() - 1.0) < 0.3
     finally:
         link.close()
         gcs2.close()
