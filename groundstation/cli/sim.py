@@ -48,8 +48,17 @@ class _RemovedWebToken(argparse.Action):
 
 
 def forward_overrides(args: argparse.Namespace) -> list[str]:
-    """``--forward URL`` (repeatable) as the ``link.forward`` override."""
+    """``--forward URL`` (repeatable) as the ``link.forward`` override; a URL that does not parse
+    is a ``ConfigError`` here, before anything starts."""
+    from drivers.urls import parse_url
+    from groundstation.config import ConfigError
+
     urls = list(getattr(args, "forward", None) or [])
+    for u in urls:
+        try:
+            parse_url(u)
+        except ValueError as exc:
+            raise ConfigError(f"link.forward (--forward): {exc}") from exc
     return [f"link.forward={json.dumps(urls)}"] if urls else []
 
 

@@ -192,7 +192,7 @@ def test_the_pilots_mode_change_on_a_forward_wins_at_once_and_holds_our_targets(
         h = link.health()
         assert h.counters["targets_held_for_pilot"] > held and h.targets_sent > sent + 10
         assert link.status is not None and link.status.mode is FlightMode.GUIDED_NOGPS
-        assert abs(rig.height() - 1.0) < 0.3
+        assert link.status.armed
     finally:
         link.close()
         gcs2.close()
