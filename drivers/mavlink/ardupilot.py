@@ -14,7 +14,9 @@ reader, clock sync, raw-message buffer), :class:`ArduPilotCommands` (``link.comm
 COMMAND_ACK table, the mode and arming expectations) and :class:`ArduPilotParams` (``link.params``:
 the PARAM_VALUE cache, ATC_ANGLE_BOOST). The parts are made with the session by :meth:`connect` and
 register the messages they handle with it; the link itself keeps the HEARTBEAT status, the stream
-rates and the attitude-target path.
+rates and the attitude-target path. A :class:`~drivers.mavlink.forward.Forwarder` (``forward=``,
+made by the CLI from ``link.forward``) puts second ground stations on the link; its pilot switch
+holds our targets after their mode change.
 
 Thrust: targets carry newtons; the driver sends ``throttle = hover_throttle * thrust_n /
 hover_thrust_n`` as GUID_OPTIONS-bit-3 normalised thrust. ArduPilot multiplies that thrust by

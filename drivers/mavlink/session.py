@@ -20,7 +20,8 @@ spoofer on the vehicle's own address is refused too.
 The parts of a driver (its commands, its parameters, the link itself) :meth:`register` a handler for
 the message types they own (COMMAND_ACK, PARAM_VALUE, ...): one handler per type, called from the
 reader with the session lock held. Every whole message written or read is kept, bounded, for the
-flight log (:meth:`take_messages`).
+flight log (:meth:`take_messages`). With second ground stations (:attr:`MavlinkSession.forward`,
+:mod:`drivers.mavlink.forward`) each message of the vehicle goes to them as received.
 """
 
 from __future__ import annotations

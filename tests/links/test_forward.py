@@ -254,6 +254,19 @@ def test_vehicle_frames_reach_the_forward_byte_for_byte_signed_ones_included_str
         got = [g for g in got if g != hb]
         assert got == frames
         assert link.health().counters["spoofed_source"] >= 1
+        # the other way (the forward's thread sends itself in real time): unchanged to the vehicle
+        ask = GCS2.encode("param_request_read", 1, 1, b"MOT_THST_HOVER", -1)
+        aim = GCS2.encode("set_attitude_target", 0, 1, 1, 7, [1, 0, 0, 0], 0, 0, 0, 0.5)
+        gcs2.sendto(ask + aim, ("127.0.0.1", _port(fw)))  # we do not command: the target passes
+        at_vehicle = b""
+        deadline = time.monotonic() + 3.0
+        while (ask not in at_vehicle or aim not in at_vehicle) and time.monotonic() < deadline:
+            try:
+                at_vehicle += vehicle.recv(65535)
+            except TimeoutError:
+                pass
+        assert ask in at_vehicle and aim in at_vehicle
+        assert link.health().counters["forward_passed"] == 2
     finally:
         link.close()
         for s in (vehicle, spoofer, gcs2):
