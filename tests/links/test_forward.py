@@ -271,3 +271,56 @@ def test_vehicle_frames_reach_the_forward_byte_for_byte_signed_ones_included_str
         link.close()
         for s in (vehicle, spoofer, gcs2):
             s.close()
+
+
+def test_our_unacknowledged_mode_change_is_not_resent_after_the_pilots():
+    """The race: we asked for GUIDED_NOGPS (no ACK yet), the pilot switches on the second GCS; our
+    DO_SET_MODE must not be re-sent after the pilot's, and set_mode says why it failed."""
+    def udp() -> socket.socket:
+        s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        s.bind(("127.0.0.1", 0))
+        s.settimeout(0.05)
+        return s
+
+    vehicle, gcs2, probe = udp(), udp(), udp()
+    gs_port = probe.getsockname()[1]
+    probe.close()
+    hb = MavCodec(1, 1).encode("heartbeat", 2, 3, 89, mav.COPTER_MODE_STABILIZE, 4)
+    cfg = LinkConfig(command_timeout_s=3.0, command_retries=2)
+    fw = Forwarder([f"udpout:127.0.0.1:{gcs2.getsockname()[1]}"], cfg)
+    link = ArduPilotLink(f"udpin:127.0.0.1:{gs_port}", MonotonicClock(), cfg, forward=fw)
+    stop, heard = threading.Event(), bytearray()
+
+    def vehicle_side() -> None:  # heartbeats; reads all, acknowledges nothing
+        while not stop.is_set():
+            vehicle.sendto(hb, ("127.0.0.1", gs_port))
+            try:
+                heard.extend(vehicle.recv(65535))
+            except TimeoutError:
+                pass
+
+    side = threading.Thread(target=vehicle_side, daemon=True)
+    side.start()
+    try:
+        link.connect(5.0)
+        result: list = []
+        t = threading.Thread(target=lambda: result.append(
+            link.commands.set_mode(FlightMode.GUIDED_NOGPS)))
+        t.start()
+        time.sleep(0.3)
+        land = GCS2.encode("command_long", 1, 1, mav.MAV_CMD_DO_SET_MODE, 0, 1,
+                           mav.COPTER_MODE_LAND, 0, 0, 0, 0, 0)
+        gcs2.sendto(land, ("127.0.0.1", _port(fw)))
+        t.join(timeout=15.0)
+        assert result and not result[0].accepted
+        assert "the pilot switched to LAND" in result[0].reasons[0]
+    finally:
+        stop.set()
+        side.join(timeout=2.0)
+        link.close()
+    msgs = MavCodec(0, 0).decode(bytes(heard))
+    modes = [(m.get_srcSystem(), int(m.param2)) for m in msgs
+             if m.get_type() == "COMMAND_LONG" and int(m.command) == mav.MAV_CMD_DO_SET_MODE]
+    assert modes == [(255, mav.COPTER_MODE_GUIDED_NOGPS), (254, mav.COPTER_MODE_LAND)]
+    for s in (vehicle, gcs2):
+        s.close()
