@@ -20,9 +20,15 @@ $(PY):
 # Re-install only when the project's metadata changes.
 # uv installs the same packages as pip in about a seventh of the time (13 s against 94 s on a
 # fresh venv here); pip is the fallback when uv cannot be had or fails
-$(STAMP): pyproject.toml | $(PY)
+# MAVProxy (the --forward tests' second GCS, run as a program) without its dependencies: it pulls
+# opencv-python, whose cv2 would overwrite opencv-python-headless's, and vtk (about 100 MB) for its
+# map and graph modules, which the tests never load; what it needs headless is installed already
+MAVPROXY := mavproxy>=1.8
+$(STAMP): pyproject.toml Makefile | $(PY)
 	$(PY) -m pip install --quiet uv && $(PY) -m uv pip install --quiet --python $(PY) -e '.[test]' \
-	  || { $(PY) -m pip install --quiet --upgrade pip && $(PY) -m pip install --quiet -e '.[test]'; }
+	  && $(PY) -m uv pip install --quiet --python $(PY) --no-deps '$(MAVPROXY)' \
+	  || { $(PY) -m pip install --quiet --upgrade pip && $(PY) -m pip install --quiet -e '.[test]' \
+	       && $(PY) -m pip install --quiet --no-deps '$(MAVPROXY)'; }
 	touch $(STAMP)
 
 install: $(STAMP)

@@ -126,7 +126,7 @@ class MavProxy:
 
     def __init__(self, port: int, cwd: str):
         exe = os.path.join(os.path.dirname(sys.executable), "mavproxy.py")
-        assert os.path.exists(exe), "MAVProxy missing: pip install mavproxy (the test extra)"
+        assert os.path.exists(exe), "MAVProxy missing: make installs it (pip install --no-deps mavproxy)"
         self.proc = subprocess.Popen(
             [sys.executable, exe, f"--master=udpin:127.0.0.1:{port}", "--no-state", "--nowait",
              "--default-modules=param,mode,cmdlong,misc"],  # no ftp: parameters by PARAM_REQUEST_LIST
