@@ -205,3 +205,59 @@ def test_scripted_pilot_switch_to_alt_hold_holds_altitude_and_ignores_targets():
     h = c.height()
     c.run(5.0, each=lambda: c.target(LEVEL, 1.0))  # full thrust targets: ignored in ALT_HOLD
     assert c.height() == pytest.approx(h, abs=0.3) and armed(c)
+
+
+def vz_trace(c: GcsClient, duration_s: float, each=None) -> list[float]:
+    """The true climb rate every 0.1 s for ``duration_s`` (targets from ``each`` at 20 Hz)."""
+    out = []
+    for _ in range(round(duration_s / 0.1)):
+        c.run(0.1, step=0.05, each=each)
+        out.append(c.vz_up())
+    return out
+
+
+@pytest.mark.parametrize("phases", [[(0.5, 6.0)], [(0.5, 3.0), (0.15, 3.0)]],
+                         ids=["climbing-14mps", "descending-8mps"])
+def test_clearing_guid_options_in_flight_makes_thrust_05_hold_at_once(phases):
+    # SITL contract (MAVLINK.md): thrust-as-thrust far from hover, then GUID_OPTIONS 0 while armed
+    # in GUIDED_NOGPS: 0.5 is now "climb rate 0": ArduPilot re-initialises its altitude
+    # controller and brakes with the overspeed gain, holding within 4 s from any climb rate
+    c = GcsClient()
+    arm_guided_nogps(c)
+    for thr, dur in phases:
+        c.run(dur, step=0.05, each=lambda thr=thr: c.target(LEVEL, thr))
+    vz0 = c.vz_up()
+    assert abs(vz0) > 7.0  # far from a hold when the option is cleared
+    pv = c.set_param("GUID_OPTIONS", 0.0, mav.MAV_PARAM_TYPE_INT32)
+    assert pv is not None and pv.param_value == 0.0 and armed(c)
+    trace = vz_trace(c, 4.0, each=lambda: c.target(LEVEL, 0.5))
+    assert abs(trace[9]) < abs(vz0) - 3.0  # braking within 1 s: the switch took effect at once
+    assert abs(trace[-1]) < 0.3, trace
+    h = c.height()
+    c.run(2.0, step=0.05, each=lambda: c.target(LEVEL, 0.5))
+    assert c.height() == pytest.approx(h, abs=0.3) and abs(c.vz_up()) < 0.3
+    assert c.last("HEARTBEAT").custom_mode == 20
+
+
+@pytest.mark.parametrize("phases", [[(1.25, 1.5)], [(0.5 / 0.36, 3.0), (0.5, 2.0)]],
+                         ids=["climbing", "descending"])
+def test_guid_timeout_brakes_to_a_hold_without_overshoot(phases):
+    # SITL contract: targets stop with the vehicle moving (thrust mode); after GUID_TIMEOUT it
+    # levels, brakes and holds its altitude (|climb| < 0.3 m/s), never sinking back after a climb
+    # (nor rising after a descent): the old emulator overshot to -0.4 m/s after braking a climb
+    c = GcsClient(["sim.autopilot.guid_timeout_s=1.0"])
+    arm_guided_nogps(c)
+    hover = c.world.hover_throttle
+    for f, dur in phases:
+        c.run(dur, step=0.05, each=lambda f=f: c.target(LEVEL, hover * f))
+    c.run(1.0)  # GUID_TIMEOUT: still flying the last target
+    vz0 = c.vz_up()
+    assert abs(vz0) > 1.5
+    trace = vz_trace(c, 4.0)
+    sign = 1.0 if vz0 > 0 else -1.0
+    assert min(sign * v for v in trace) > -0.3, trace  # no overshoot through zero
+    assert max(abs(v) for v in trace[20:]) < 0.3, trace  # holding 2 s after the timeout
+    h = c.height()
+    c.run(2.0)
+    assert c.height() == pytest.approx(h, abs=0.2) and not c.world.truth.on_ground
+    assert armed(c) and c.last("HEARTBEAT").custom_mode == 20

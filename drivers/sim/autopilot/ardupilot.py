@@ -11,9 +11,12 @@ Behaviour follows shared/MAVLINK.md (verified against SITL) and the ArduPilot so
   thrust or climb demand.
 - SET_ATTITUDE_TARGET only in GUIDED / GUIDED_NOGPS (mode_guided.cpp, GCS_MAVLink_Copter.cpp): with
   GUID_OPTIONS bit 3 the thrust is normalised thrust, boosted by 1/cos(tilt of the current attitude)
-  when ATC_ANGLE_BOOST = 1; otherwise a climb rate ((t - 0.5) * 2 * WPNAV_SPEED_UP/DN). After
+  when ATC_ANGLE_BOOST = 1; otherwise a climb rate ((t - 0.5) * 2 * WPNAV_SPEED_UP/DN; 0.5 holds).
+  The option is read per target, so clearing it in flight switches the next target to climb-rate
+  semantics (ModeGuided::set_angle re-initialises the altitude controller at the current climb
+  rate and throttle, and it brakes with AC_PosControl's overspeed gain: control.py). After
   GUID_TIMEOUT without targets it levels (keeping its yaw) and holds altitude with its own
-  controller, still armed and in the same mode; a new target resumes.
+  controller (the same re-initialisation), still armed and in the same mode; a new target resumes.
 - NAV_TAKEOFF in GUIDED, LAND (WPNAV_SPEED_DN, then LAND_SPEED below LAND_ALT_LOW, disarm on
   touchdown), GCS failsafe (FS_GCS_ENABLE, FS_GCS_TIMEOUT; heartbeats from SYSID_MYGCS only),
   scripted pilot mode switches (ALT_HOLD then holds altitude and ignores attitude targets).

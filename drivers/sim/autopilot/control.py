@@ -1,10 +1,10 @@
 """The emulated autopilot's own controllers (altitude hold, take-off, land, position hold).
 
 They stand for ArduPilot's AC_PosControl / PX4's position controller, simplified but with the same
-structure: an altitude target shaped from a climb-rate demand (limited acceleration), a velocity PI
-loop whose feed-forward is the autopilot's hover-throttle *parameter* (MOT_THST_HOVER /
-MPC_THR_HOVER)
-and whose integrator absorbs the difference to the true hover throttle, and horizontal position or
+structure: an altitude target shaped from a climb-rate demand (jerk- and acceleration-limited, with
+AC_PosControl's overspeed gain), a velocity PI loop with the desired acceleration fed forward, whose
+base is the autopilot's hover-throttle *parameter* (MOT_THST_HOVER / MPC_THR_HOVER) and whose
+integrator absorbs the difference to the true hover throttle, and horizontal position or
 velocity hold by tilting. Outputs are normalised throttle; the emulator converts throttle to newtons
 with the world's TRUE thrust curve.
 """
@@ -40,47 +40,106 @@ def angle_boost(throttle: float, q_current: np.ndarray) -> float:
     return throttle * inverted / min(max(c, 0.1), 1.0)
 
 
+DECEL_MAX_MPS2 = 7.5
+"""AC_PosControl: the shaped vertical trajectory never asks for more than 7.5 m/s² against the
+direction of travel, however fast the vehicle is (``-constrain_float(accel_max, 0, 7.5)``)"""
+OVERSPEED_GAIN = 2.0
+"""AC_PosControl's POSCONTROL_OVERSPEED_GAIN_U: above the speed limits the acceleration and jerk
+limits grow with ``2 * speed / limit``, so a vehicle faster than its limits is brought back quickly"""
+
+
+def sqrt_controller(error: float, p: float, second_ord_lim: float, dt: float) -> float:
+    """AP_Math's sqrt_controller: linear (``p * error``) near zero, ``sqrt(2 * lim * |error|)``
+    beyond ``lim / p**2``, and never more than the error in one step."""
+    linear = second_ord_lim / (p * p)
+    if error > linear:
+        out = math.sqrt(2.0 * second_ord_lim * (error - 0.5 * linear))
+    elif error < -linear:
+        out = -math.sqrt(2.0 * second_ord_lim * (-error - 0.5 * linear))
+    else:
+        out = p * error
+    if dt > 0.0:
+        out = min(max(out, -abs(error) / dt), abs(error) / dt)
+    return out
+
+
+def shape_vel_accel(vel_input: float, vel: float, accel: float, accel_min: float,
+                    accel_max: float, jerk_max: float, dt: float) -> float:
+    """AP_Math's shape_vel_accel (no acceleration input): the acceleration that brings ``vel`` to
+    ``vel_input`` within ``[accel_min, accel_max]``, changed by at most ``jerk_max * dt``."""
+    err = vel_input - vel
+    kpa = jerk_max / (accel_max if err > 0.0 else -accel_min)
+    want = min(max(sqrt_controller(err, kpa, jerk_max, dt), accel_min), accel_max)
+    step = jerk_max * dt
+    return accel + min(max(want - accel, -step), step)
+
+
 class VerticalController:
-    """Altitude/climb-rate controller. Up is positive here (``h = -p_ned[2]``)."""
+    """Altitude/climb-rate controller after ArduPilot's AC_PosControl U axis. Up is positive here
+    (``h = -p_ned[2]``).
+
+    A climb-rate demand shapes a desired trajectory (``h_target``, ``vz_target``, ``a_target``):
+    jerk- and acceleration-limited (WPNAV_ACCEL_Z, PSC_JERK_Z), with the overspeed gain above the
+    speed limits. A position P and a velocity PI close the loop on it with the desired
+    acceleration fed forward; the throttle is the hover-throttle *parameter* scaled by the demanded
+    acceleration, the integrator absorbing the difference to the true hover throttle."""
 
     def __init__(self, kp_pos: float = 1.0, kp_vel: float = 3.0, ki_vel: float = 2.0,
-                 accel_max: float = 2.5):
+                 accel_max: float = 2.5, jerk_max: float = 5.0):
         self.kp_pos, self.kp_vel, self.ki_vel = kp_pos, kp_vel, ki_vel
         self.accel_max = accel_max
+        self.jerk_max = jerk_max
         self.h_target = 0.0
         self.vz_target = 0.0
+        self.a_target = 0.0
         self.integ = 0.0
 
     def reset(self, h: float, vz_up: float, throttle_now: float, hover_param: float) -> None:
-        """Bumpless start at the current state (ArduPilot's init_U_controller)."""
+        """Bumpless start at the current state (ArduPilot's init_U_controller): the trajectory
+        starts at the current height, climb rate and (limited) acceleration, and the integrator
+        makes the output equal the throttle flying now."""
         self.h_target = h
         self.vz_target = vz_up
-        # the integrator (an acceleration) makes the output equal the throttle flying now
-        self.integ = (throttle_now / max(hover_param, 1e-3) - 1.0) * GRAVITY_MPS2
+        a_now = (throttle_now / max(hover_param, 1e-3) - 1.0) * GRAVITY_MPS2
+        self.a_target = min(max(a_now, -self.accel_max), self.accel_max)
+        self.integ = a_now - self.a_target
+
+    def overspeed_gain(self, speed_up: float, speed_dn: float) -> float:
+        """AC_PosControl::calculate_overspeed_gain on the desired climb rate."""
+        if speed_dn > 0.0 and self.vz_target < -speed_dn:
+            return OVERSPEED_GAIN * -self.vz_target / speed_dn
+        if speed_up > 0.0 and self.vz_target > speed_up:
+            return OVERSPEED_GAIN * self.vz_target / speed_up
+        return 1.0
 
     def step_climb(self, dt: float, h: float, vz_up: float, climb_mps: float,
-                   hover_param: float) -> float:
-        """Follow a climb-rate demand (0 = brake and hold); returns throttle before boost."""
-        dv = climb_mps - self.vz_target
-        step = self.accel_max * dt
-        self.vz_target += min(max(dv, -step), step)
-        self.h_target += self.vz_target * dt
+                   hover_param: float, speed_up: float, speed_dn: float) -> float:
+        """Follow a climb-rate demand (0 = brake and hold; clamped to ``[-speed_dn, speed_up]``
+        as ModeGuided does); returns throttle before boost."""
+        # update_pos_vel_accel: advance the desired trajectory, then shape its acceleration
+        self.h_target += self.vz_target * dt + 0.5 * self.a_target * dt * dt
+        self.vz_target += self.a_target * dt
+        gain = self.overspeed_gain(speed_up, speed_dn)
+        a_max = self.accel_max * gain
+        climb = min(max(climb_mps, -speed_dn), speed_up)
+        self.a_target = shape_vel_accel(climb, self.vz_target, self.a_target,
+                                        -min(a_max, DECEL_MAX_MPS2), a_max,
+                                        self.jerk_max * gain, dt)
         return self._output(dt, h, vz_up, hover_param)
 
     def step_to(self, dt: float, h: float, vz_up: float, h_goal: float, speed_up: float,
                 speed_dn: float, hover_param: float) -> float:
         """Move the target towards ``h_goal`` at the given speeds, then hold it."""
         err = h_goal - self.h_target
-        want = min(max(self.kp_pos * err * 2.0, -speed_dn), speed_up)
-        return self.step_climb(dt, h, vz_up, want, hover_param) if abs(err) > 1e-3 else \
-            self.step_climb(dt, h, vz_up, 0.0, hover_param)
+        want = min(max(self.kp_pos * err * 2.0, -speed_dn), speed_up) if abs(err) > 1e-3 else 0.0
+        return self.step_climb(dt, h, vz_up, want, hover_param, speed_up, speed_dn)
 
     def _output(self, dt: float, h: float, vz_up: float, hover_param: float) -> float:
         v_cmd = self.vz_target + self.kp_pos * (self.h_target - h)
         e_v = v_cmd - vz_up
         self.integ += self.ki_vel * e_v * dt
         self.integ = min(max(self.integ, -GRAVITY_MPS2), GRAVITY_MPS2)
-        a_up = self.kp_vel * e_v + self.integ
+        a_up = self.a_target + self.kp_vel * e_v + self.integ
         return min(max(hover_param * (1.0 + a_up / GRAVITY_MPS2), 0.0), 1.0)
 
 

@@ -152,15 +152,16 @@ class FlightCore:
             s.kind = kind
 
         q_cmd = demand.q if demand.q is not None else level_quat(yaw)
+        lim = (speed_up_mps, speed_dn_mps)
         if kind is DemandKind.ATT_THRUST:
             thr = min(max(demand.value, 0.0), 1.0)
         elif kind is DemandKind.ATT_CLIMB:
-            thr = self.vert.step_climb(dt_s, h, vz_up, demand.value, hover_param)
+            thr = self.vert.step_climb(dt_s, h, vz_up, demand.value, hover_param, *lim)
         elif kind is DemandKind.ALT_HOLD:
-            thr = self.vert.step_climb(dt_s, h, vz_up, 0.0, hover_param)
+            thr = self.vert.step_climb(dt_s, h, vz_up, 0.0, hover_param, *lim)
         elif kind is DemandKind.POS_HOLD:
             q_cmd = self.horiz.attitude(p if self.gps else None, v, yaw)
-            thr = self.vert.step_climb(dt_s, h, vz_up, 0.0, hover_param)
+            thr = self.vert.step_climb(dt_s, h, vz_up, 0.0, hover_param, *lim)
         elif kind is DemandKind.TAKEOFF:
             q_cmd = self.horiz.attitude(p if self.gps else None, v, yaw)
             thr = self.vert.step_to(dt_s, h, vz_up, demand.h_goal_m, speed_up_mps, speed_dn_mps,
@@ -170,7 +171,7 @@ class FlightCore:
         else:  # LAND
             q_cmd = self.horiz.attitude(p if self.gps else None, v, yaw)
             speed = speed_dn_mps if h > land_alt_low_m else land_speed_mps
-            thr = self.vert.step_climb(dt_s, h, vz_up, -speed, hover_param)
+            thr = self.vert.step_climb(dt_s, h, vz_up, -speed, hover_param, *lim)
         if boost:
             thr = min(angle_boost(thr, q_now), 1.0)
         q_cmd = np.asarray(q_cmd, dtype=float)
