@@ -192,3 +192,32 @@ def test_reboot_restarts_time_and_forgets_rates(c):
     after = [m.time_boot_ms for m in c.run(1.0) if m.get_type() == "ATTITUDE"]
     assert after and max(after) < 3000 < min(before)
     assert c.emu.reboots == 1
+
+
+def test_mavftp_is_refused_at_once_and_the_parameters_come_by_param_request_list():
+    # MAVProxy asks for @PARAM/param.pck over MAVFTP first; a NAK (ArduPilot's GCS_FTP reply
+    # layout) makes it fall back to PARAM_REQUEST_LIST instead of waiting for its timeouts
+    import struct
+
+    c = GcsClient()
+    c.run(0.2)
+    name = b"@PARAM/param.pck?withdefaults=1"
+    req = struct.pack("<HBBBBBBI", 7, 0, 4, len(name), 0, 0, 0, 0) + name  # seq 7, OpenFileRO
+    c.send("file_transfer_protocol", 0, 1, 1, list(req.ljust(251, b"\0")))
+    got = [m for m in c.run(0.1) if m.get_type() == "FILE_TRANSFER_PROTOCOL"]
+    assert len(got) == 1
+    m = got[0]
+    assert (m.target_system, m.target_component) == (255, 190)
+    seq, session, opcode, size, req_opcode = struct.unpack_from("<HBBBB", bytes(m.payload))
+    assert (seq, session, opcode, size, req_opcode) == (8, 0, 129, 1, 4)  # NAK to OpenFileRO
+    assert m.payload[12] == 10  # FileNotFound
+    end = struct.pack("<HBBBBBBI", 8, 0, 1, 0, 0, 0, 0, 0)  # TerminateSession: acknowledged
+    c.send("file_transfer_protocol", 0, 1, 1, list(end.ljust(251, b"\0")))
+    got = [m for m in c.run(0.1) if m.get_type() == "FILE_TRANSFER_PROTOCOL"]
+    assert len(got) == 1 and struct.unpack_from("<HBBBB", bytes(got[0].payload))[2:5:2] == (128, 1)
+    stray = struct.pack("<HBBBBBBI", 9, 0, 128, 0, 4, 0, 0, 0)  # a reply (ACK): not answered
+    c.send("file_transfer_protocol", 0, 1, 1, list(stray.ljust(251, b"\0")))
+    assert not [m for m in c.run(0.1) if m.get_type() == "FILE_TRANSFER_PROTOCOL"]
+    c.send("param_request_list", 1, 1)
+    values = [m for m in c.run(1.0) if m.get_type() == "PARAM_VALUE"]
+    assert len(values) == values[0].param_count == len(c.emu.params)

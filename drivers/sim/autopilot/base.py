@@ -1,6 +1,7 @@
 """What the ArduPilot-like and PX4-like emulators share: the update loop, MAVLink services
 (HEARTBEAT, TIMESYNC, PING, COMMAND_LONG/INT with COMMAND_ACK, message intervals, REQUEST_MESSAGE,
-AUTOPILOT_VERSION, the parameter protocol, REQUEST_DATA_STREAM, an empty mission) and the link to
+AUTOPILOT_VERSION, the parameter protocol, REQUEST_DATA_STREAM, an empty mission, MAVFTP refused
+cleanly: ftp.py) and the link to
 the flight core. ``update()`` is called by the runner after every physics tick; it does all of the
 emulator's I/O (non-blocking), so it runs the same in real time and in lockstep.
 
@@ -21,7 +22,7 @@ from typing import Any
 import numpy as np
 
 from drivers.mavlink.codec import mav, text_of
-from drivers.sim.autopilot import telemetry
+from drivers.sim.autopilot import ftp, telemetry
 from drivers.sim.autopilot.endpoint import Endpoint
 from drivers.sim.autopilot.flight import Demand, FlightCore
 from drivers.sim.autopilot.params import ParamTable, SetOutcome
@@ -294,6 +295,11 @@ class EmulatorBase:
             self._request_data_stream(m, t)
         elif kind == "SETUP_SIGNING":
             self._setup_signing(m)
+        elif kind == "FILE_TRANSFER_PROTOCOL":
+            out = ftp.reply(bytes(m.payload))
+            if out is not None:
+                self.ep.send(self.ep.mav.file_transfer_protocol_encode(
+                    0, m.get_srcSystem(), m.get_srcComponent(), list(out)))
         elif kind == "MISSION_REQUEST_LIST":
             self.ep.send(self.ep.mav.mission_count_encode(m.get_srcSystem(), m.get_srcComponent(),
                                                           0, getattr(m, "mission_type", 0)))

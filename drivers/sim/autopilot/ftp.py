@@ -1,0 +1,79 @@
+"""MAVLink FTP (FILE_TRANSFER_PROTOCOL) as far as the emulator serves it: not at all, but cleanly.
+
+The emulated autopilots hold no files, so every file operation is refused at once with a NAK, as a
+vehicle answers for a file it does not have; session housekeeping (TerminateSession, ResetSessions)
+is acknowledged. A ground station that tries MAVFTP first for the parameters (MAVProxy fetches
+``@PARAM/param.pck``) gets ``FileNotFound`` on its first request and falls back to
+PARAM_REQUEST_LIST at once instead of waiting for its FTP timeouts. The capability bit
+(MAV_PROTOCOL_CAPABILITY_FTP) stays clear.
+
+The payload is the MAVLink FTP header (mavlink.io/en/services/ftp.html, ArduPilot's GCS_FTP.cpp):
+``<HBBBBBBI`` = seq, session, opcode, size, req_opcode, burst_complete, padding, offset, then
+``size`` data bytes, padded to 251. A reply carries ``seq + 1``, the request's session and its
+opcode in ``req_opcode``; a NAK's data is one error-code byte.
+"""
+
+from __future__ import annotations
+
+import enum
+import struct
+
+HEADER = struct.Struct("<HBBBBBBI")
+PAYLOAD_LEN = 251
+
+
+class Op(enum.IntEnum):
+    TERMINATE_SESSION = 1
+    RESET_SESSIONS = 2
+    LIST_DIRECTORY = 3
+    OPEN_FILE_RO = 4
+    READ_FILE = 5
+    CREATE_FILE = 6
+    WRITE_FILE = 7
+    REMOVE_FILE = 8
+    CREATE_DIRECTORY = 9
+    REMOVE_DIRECTORY = 10
+    OPEN_FILE_WO = 11
+    TRUNCATE_FILE = 12
+    RENAME = 13
+    CALC_FILE_CRC32 = 14
+    BURST_READ_FILE = 15
+    ACK = 128
+    NAK = 129
+
+
+class FtpError(enum.IntEnum):
+    FAIL = 1
+    INVALID_SESSION = 4
+    UNKNOWN_COMMAND = 7
+    FILE_NOT_FOUND = 10
+
+
+_BY_PATH = {Op.LIST_DIRECTORY, Op.OPEN_FILE_RO, Op.CREATE_FILE, Op.REMOVE_FILE,
+            Op.CREATE_DIRECTORY, Op.REMOVE_DIRECTORY, Op.OPEN_FILE_WO, Op.TRUNCATE_FILE,
+            Op.RENAME, Op.CALC_FILE_CRC32}
+_IN_SESSION = {Op.READ_FILE, Op.WRITE_FILE, Op.BURST_READ_FILE}
+
+
+def _pack(seq: int, session: int, opcode: Op, req_opcode: int, data: bytes = b"") -> bytes:
+    head = HEADER.pack((seq + 1) & 0xFFFF, session, int(opcode), len(data), req_opcode, 0, 0, 0)
+    return (head + data).ljust(PAYLOAD_LEN, b"\0")
+
+
+def reply(payload: bytes) -> bytes | None:
+    """The reply payload to a request payload; None for what needs no answer (a reply, or a
+    payload shorter than the header)."""
+    if len(payload) < HEADER.size:
+        return None
+    seq, session, opcode, *_ = HEADER.unpack_from(payload)
+    if opcode in (Op.ACK, Op.NAK):
+        return None
+    if opcode in (Op.TERMINATE_SESSION, Op.RESET_SESSIONS):
+        return _pack(seq, session, Op.ACK, opcode)
+    if opcode in _BY_PATH:
+        err = FtpError.FILE_NOT_FOUND
+    elif opcode in _IN_SESSION:
+        err = FtpError.INVALID_SESSION  # no file was ever opened
+    else:
+        err = FtpError.UNKNOWN_COMMAND
+    return _pack(seq, session, Op.NAK, opcode, bytes([int(err)]))
