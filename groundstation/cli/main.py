@@ -23,6 +23,7 @@ COMMANDS: dict[str, str] = {
     "fly": "groundstation.cli.fly",
     "world": "groundstation.cli.world",
     "replay": "groundstation.cli.replay",
+    "export": "groundstation.cli.export",
     "plot": "groundstation.cli.plot",
     "calibrate-camera": "groundstation.cli.calibrate",
     "sitl": "groundstation.cli.sitl",

@@ -12,6 +12,7 @@ from typing import Any
 
 import numpy as np
 
+from groundstation.core.measurement import FlowMeasurement
 from groundstation.core.types import (
     AttitudeSample,
     BatterySample,
@@ -86,6 +87,20 @@ _ESTIMATE_KEYS = ("t_s", "d_m", "d_sigma_m", "d_dot_mps", "w_ned", "w_t", "norma
                   "valid", "w_window_ned", "v_ned")
 _TRUTH_KEYS = ("p_ned", "v_ned", "q_ned_frd", "clearance_m", "normal_ned", "w_ned", "collided")
 
+TRACKS_LOGGED = 32
+"""flow tracks a flow record keeps for viewers (the MCAP export draws them over the frame): the
+fits' inliers, evenly subsampled, rounded to 0.1 px (about 0.6 kB a record)"""
+
+
+def flow_tracks(m: FlowMeasurement) -> list[list[float]]:
+    """Rows ``[u0, v0, u1, v1]`` (pixels, the first frame's point then the second's) of at most
+    :data:`TRACKS_LOGGED` inlier tracks."""
+    idx = np.flatnonzero(m.inlier_px)
+    if len(idx) > TRACKS_LOGGED:
+        idx = idx[np.linspace(0, len(idx) - 1, TRACKS_LOGGED).round().astype(int)]
+    rows = np.round(np.hstack([m.uv0_px[idx], m.uv1_px[idx]]), 1)
+    return [[float(x) for x in r] for r in rows]
+
 
 def tick_records(rec: TickRecord) -> list[dict[str, Any]]:
     """The log records of one loop iteration, in order: tick, flow, estimate, command, truth."""
@@ -111,7 +126,8 @@ def tick_records(rec: TickRecord) -> list[dict[str, Any]]:
         if m is not None:
             flow.update({"t_meas": m.t_meas_s, "w_ned": m.w_ned, "w_cov_ned": m.w_cov_ned,
                          "inliers": m.inliers, "coverage": m.coverage, "residual": m.residual_rms,
-                         "omega_img_frd": m.omega_img_frd, "windows": [w.w_ned for w in m.windows]})
+                         "omega_img_frd": m.omega_img_frd, "windows": [w.w_ned for w in m.windows],
+                         "tracks_px": flow_tracks(m)})
         out.append(flow)
     e = rec.estimate
     if e is not None:
