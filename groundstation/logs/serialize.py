@@ -89,7 +89,7 @@ _TRUTH_KEYS = ("p_ned", "v_ned", "q_ned_frd", "clearance_m", "normal_ned", "w_ne
 
 TRACKS_LOGGED = 32
 """flow tracks a flow record keeps for viewers (the MCAP export draws them over the frame): the
-fits' inliers, evenly subsampled, rounded to 0.1 px (about 0.6 kB a record)"""
+fits' inliers, evenly subsampled, rounded to 0.1 px (about 0.8 kB a record, a quarter of signals.jsonl)"""
 
 
 def flow_tracks(m: FlowMeasurement) -> list[list[float]]:

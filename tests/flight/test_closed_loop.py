@@ -85,8 +85,16 @@ def test_flight_log_is_complete_and_readable(paper_experiment, tmp_path):
     assert types.get("ATTITUDE", 0) > 500 and types.get("HEARTBEAT", 0) > 50  # theirs, incoming
     frames = read_frames(log)
     assert len(frames) == rep["frames_processed"]
-    kinds = {r["type"] for r in read_signals(log)}
+    records = read_signals(log)
+    kinds = {r["type"] for r in records}
     assert {"sample", "tick", "flow", "estimate", "command", "transition", "truth", "health"} <= kinds
+    # each usable flow keeps up to 32 of its inlier tracks (the MCAP export draws them), in the image
+    cfg = paper_experiment[0]
+    tracks = [r["tracks_px"] for r in records if r["type"] == "flow" and r["ok"]]
+    assert tracks and all(0 < len(t) <= 32 for t in tracks)
+    uv = np.array([row for t in tracks for row in t])
+    assert uv.min() >= 0 and uv[:, 0::2].max() < cfg.camera.width_px
+    assert uv[:, 1::2].max() < cfg.camera.height_px
     figs = write_plots(log, tmp_path / "figs")
     assert all(p.stat().st_size > 10000 for p in figs)
 
