@@ -215,6 +215,13 @@ def test_mavftp_is_refused_at_once_and_the_parameters_come_by_param_request_list
     c.send("file_transfer_protocol", 0, 1, 1, list(end.ljust(251, b"\0")))
     got = [m for m in c.run(0.1) if m.get_type() == "FILE_TRANSFER_PROTOCOL"]
     assert len(got) == 1 and struct.unpack_from("<HBBBB", bytes(got[0].payload))[2:5:2] == (128, 1)
+    for op, err in ((15, 10), (99, 1)):  # BurstReadFile, no file open; an unknown opcode: Fail
+        req = struct.pack("<HBBBBBBI", 20, 3, op, 0, 0, 0, 0, 0)
+        c.send("file_transfer_protocol", 0, 1, 1, list(req.ljust(251, b"\0")))
+        got = [m for m in c.run(0.1) if m.get_type() == "FILE_TRANSFER_PROTOCOL"]
+        assert len(got) == 1 and struct.unpack_from("<HBBBB", bytes(got[0].payload)) == (21, 3, 129,
+                                                                                         1, op)
+        assert got[0].payload[12] == err
     stray = struct.pack("<HBBBBBBI", 9, 0, 128, 0, 4, 0, 0, 0)  # a reply (ACK): not answered
     c.send("file_transfer_protocol", 0, 1, 1, list(stray.ljust(251, b"\0")))
     assert not [m for m in c.run(0.1) if m.get_type() == "FILE_TRANSFER_PROTOCOL"]

@@ -1,10 +1,11 @@
 """MAVLink FTP (FILE_TRANSFER_PROTOCOL) as far as the emulator serves it: not at all, but cleanly.
 
-The emulated autopilots hold no files, so every file operation is refused at once with a NAK, as a
-vehicle answers for a file it does not have; session housekeeping (TerminateSession, ResetSessions)
-is acknowledged. A ground station that tries MAVFTP first for the parameters (MAVProxy fetches
-``@PARAM/param.pck``) gets ``FileNotFound`` on its first request and falls back to
-PARAM_REQUEST_LIST at once instead of waiting for its FTP timeouts. The capability bit
+The emulated autopilots hold no files, so every file operation is refused at once with a NAK, as
+ArduPilot's GCS_FTP.cpp answers for a file it does not have (FileNotFound; an unknown opcode:
+Fail); session housekeeping (TerminateSession, ResetSessions) is acknowledged. A ground station
+that tries MAVFTP first for the parameters (MAVProxy fetches ``@PARAM/param.pck``) gets
+``FileNotFound`` on its first request and falls back to PARAM_REQUEST_LIST at once instead of
+waiting for its FTP timeouts. The capability bit
 (MAV_PROTOCOL_CAPABILITY_FTP) stays clear.
 
 The payload is the MAVLink FTP header (mavlink.io/en/services/ftp.html, ArduPilot's GCS_FTP.cpp):
@@ -44,15 +45,14 @@ class Op(enum.IntEnum):
 
 class FtpError(enum.IntEnum):
     FAIL = 1
-    INVALID_SESSION = 4
-    UNKNOWN_COMMAND = 7
     FILE_NOT_FOUND = 10
 
 
-_BY_PATH = {Op.LIST_DIRECTORY, Op.OPEN_FILE_RO, Op.CREATE_FILE, Op.REMOVE_FILE,
+_NO_FILE = {Op.LIST_DIRECTORY, Op.OPEN_FILE_RO, Op.CREATE_FILE, Op.REMOVE_FILE,
             Op.CREATE_DIRECTORY, Op.REMOVE_DIRECTORY, Op.OPEN_FILE_WO, Op.TRUNCATE_FILE,
-            Op.RENAME, Op.CALC_FILE_CRC32}
-_IN_SESSION = {Op.READ_FILE, Op.WRITE_FILE, Op.BURST_READ_FILE}
+            Op.RENAME, Op.CALC_FILE_CRC32, Op.READ_FILE, Op.WRITE_FILE, Op.BURST_READ_FILE}
+"""what finds no file here: a path that does not exist (ArduPilot maps ENOENT to FileNotFound), or
+a read or write with no file open (ArduPilot: FileNotFound too)"""
 
 
 def _pack(seq: int, session: int, opcode: Op, req_opcode: int, data: bytes = b"") -> bytes:
@@ -70,10 +70,5 @@ def reply(payload: bytes) -> bytes | None:
         return None
     if opcode in (Op.TERMINATE_SESSION, Op.RESET_SESSIONS):
         return _pack(seq, session, Op.ACK, opcode)
-    if opcode in _BY_PATH:
-        err = FtpError.FILE_NOT_FOUND
-    elif opcode in _IN_SESSION:
-        err = FtpError.INVALID_SESSION  # no file was ever opened
-    else:
-        err = FtpError.UNKNOWN_COMMAND
+    err = FtpError.FILE_NOT_FOUND if opcode in _NO_FILE else FtpError.FAIL  # ArduPilot: unknown: Fail
     return _pack(seq, session, Op.NAK, opcode, bytes([int(err)]))
