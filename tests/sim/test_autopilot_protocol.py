@@ -194,37 +194,87 @@ def test_reboot_restarts_time_and_forgets_rates(c):
     assert c.emu.reboots == 1
 
 
-def test_mavftp_is_refused_at_once_and_the_parameters_come_by_param_request_list():
-    # MAVProxy asks for @PARAM/param.pck over MAVFTP first; a NAK (ArduPilot's GCS_FTP reply
-    # layout) makes it fall back to PARAM_REQUEST_LIST instead of waiting for its timeouts
+def _ftp(c: GcsClient, seq: int, op: int, *, size: int = 0, offset: int = 0, data: bytes = b"",
+         session: int = 3) -> list[tuple]:
+    """One MAVFTP request; the replies as (seq, session, opcode, size, req_opcode, burst_complete,
+    offset, data)."""
+    import struct
+
+    req = struct.pack("<HBBBBBBI", seq, session, op, size or len(data), 0, 0, 0, offset) + data
+    c.send("file_transfer_protocol", 0, 1, 1, list(req.ljust(251, b"\0")))
+    out = []
+    for m in c.run(0.1):
+        if m.get_type() == "FILE_TRANSFER_PROTOCOL":
+            assert (m.target_system, m.target_component) == (255, 190)
+            raw = bytes(m.payload)
+            s_, se, o, n, ro, bc, _, off = struct.unpack_from("<HBBBBBBI", raw)
+            out.append((s_, se, o, n, ro, bc, off, raw[12:12 + n]))
+    return out
+
+
+def _decode_pck(data: bytes) -> dict[str, float]:
+    """ArduPilot's param.pck (AP_Filesystem_Param.cpp's format), decoded independently."""
+    import struct
+
+    magic, count, total = struct.unpack_from("<HHH", data)
+    assert magic == 0x671B and count == total
+    out, last, i = {}, b"", 6
+    while i < len(data):
+        if data[i] == 0:  # pad
+            i += 1
+            continue
+        ptype, lens = data[i], data[i + 1]
+        common, n = lens & 0xF, (lens >> 4) + 1
+        name = last[:common] + data[i + 2:i + 2 + n]
+        fmt = {1: "<b", 2: "<h", 3: "<i", 4: "<f"}[ptype & 0xF]
+        out[name.decode()] = struct.unpack_from(fmt, data, i + 2 + n)[0]
+        i += 2 + n + struct.calcsize(fmt)
+        last = name
+    assert len(out) == total
+    return out
+
+
+def test_mavftp_serves_the_parameters_as_param_pck_like_ardupilot():
+    # MAVProxy asks for @PARAM/param.pck over MAVFTP before PARAM_REQUEST_LIST (GCS_FTP.cpp's
+    # replies: the size on open, burst chunks to the end, burst_complete, then EndOfFile)
     import struct
 
     c = GcsClient()
     c.run(0.2)
+    c.set_param("GUID_TIMEOUT", 1.5)
     name = b"@PARAM/param.pck?withdefaults=1"
-    req = struct.pack("<HBBBBBBI", 7, 0, 4, len(name), 0, 0, 0, 0) + name  # seq 7, OpenFileRO
-    c.send("file_transfer_protocol", 0, 1, 1, list(req.ljust(251, b"\0")))
-    got = [m for m in c.run(0.1) if m.get_type() == "FILE_TRANSFER_PROTOCOL"]
-    assert len(got) == 1
-    m = got[0]
-    assert (m.target_system, m.target_component) == (255, 190)
-    seq, session, opcode, size, req_opcode = struct.unpack_from("<HBBBB", bytes(m.payload))
-    assert (seq, session, opcode, size, req_opcode) == (8, 0, 129, 1, 4)  # NAK to OpenFileRO
-    assert m.payload[12] == 10  # FileNotFound
-    end = struct.pack("<HBBBBBBI", 8, 0, 1, 0, 0, 0, 0, 0)  # TerminateSession: acknowledged
-    c.send("file_transfer_protocol", 0, 1, 1, list(end.ljust(251, b"\0")))
-    got = [m for m in c.run(0.1) if m.get_type() == "FILE_TRANSFER_PROTOCOL"]
-    assert len(got) == 1 and struct.unpack_from("<HBBBB", bytes(got[0].payload))[2:5:2] == (128, 1)
-    for op, err in ((15, 10), (99, 1)):  # BurstReadFile, no file open; an unknown opcode: Fail
-        req = struct.pack("<HBBBBBBI", 20, 3, op, 0, 0, 0, 0, 0)
-        c.send("file_transfer_protocol", 0, 1, 1, list(req.ljust(251, b"\0")))
-        got = [m for m in c.run(0.1) if m.get_type() == "FILE_TRANSFER_PROTOCOL"]
-        assert len(got) == 1 and struct.unpack_from("<HBBBB", bytes(got[0].payload)) == (21, 3, 129,
-                                                                                         1, op)
-        assert got[0].payload[12] == err
-    stray = struct.pack("<HBBBBBBI", 9, 0, 128, 0, 4, 0, 0, 0)  # a reply (ACK): not answered
-    c.send("file_transfer_protocol", 0, 1, 1, list(stray.ljust(251, b"\0")))
-    assert not [m for m in c.run(0.1) if m.get_type() == "FILE_TRANSFER_PROTOCOL"]
-    c.send("param_request_list", 1, 1)
-    values = [m for m in c.run(1.0) if m.get_type() == "PARAM_VALUE"]
-    assert len(values) == values[0].param_count == len(c.emu.params)
+    (opened,) = _ftp(c, 7, 4, data=name)  # OpenFileRO
+    assert opened[:5] == (8, 3, 128, 4, 4)
+    size = struct.unpack("<I", opened[7])[0]
+    replies = _ftp(c, 8, 15, size=80)  # BurstReadFile, 80-byte chunks
+    acks, eof = replies[:-1], replies[-1]
+    assert [r[0] for r in replies] == list(range(9, 9 + len(replies)))  # seq + 1, + 2, ...
+    assert [r[6] for r in acks] == list(range(0, size, 80)) and acks[-1][5] == 1
+    assert eof[2:5] == (129, 1, 15) and eof[6] == size and eof[7] == bytes([6])  # EndOfFile
+    data = b"".join(r[7] for r in acks)
+    assert len(data) == size
+    params = _decode_pck(data)
+    assert set(params) == {p.name for p in c.emu.params.all()}
+    assert params["GUID_TIMEOUT"] == 1.5 and params["FRAME_CLASS"] == 1  # the values now
+    assert params["MOT_THST_HOVER"] == pytest.approx(0.39, abs=1e-6)
+    (one,) = _ftp(c, 20, 5, size=10, offset=6)  # ReadFile: one chunk at an offset
+    assert one[2] == 128 and one[6] == 6 and one[7] == data[6:16]
+    assert _ftp(c, 21, 5, size=10, offset=size)[0][7] == bytes([6])  # past the end: EndOfFile
+    assert _ftp(c, 22, 1)[0][2:5] == (128, 0, 1)  # TerminateSession: acknowledged, file closed
+    assert _ftp(c, 23, 15)[0][2:] == (129, 1, 15, 0, 0, bytes([10]))  # nothing open: FileNotFound
+    assert _ftp(c, 24, 4, data=b"/APM/LOGS/1.BIN")[0][7] == bytes([10])  # no such file
+    assert _ftp(c, 25, 99)[0][7] == bytes([1])  # an unknown opcode: Fail
+    assert _ftp(c, 26, 128) == []  # a stray reply: no answer
+    try:  # the decoder MAVProxy itself uses, when it is installed
+        from MAVProxy.modules.lib.param_ftp import ftp_param_decode
+    except ImportError:
+        return
+    pd = ftp_param_decode(data)
+    assert {n.decode(): v for n, v, _ in pd.params} == params
+
+
+def test_mavftp_on_px4_finds_no_file():
+    c = GcsClient(["sim.autopilot.personality=px4"])
+    c.run(0.2)
+    (r,) = _ftp(c, 1, 4, data=b"@PARAM/param.pck")
+    assert r[2] == 129 and r[7] == bytes([10])

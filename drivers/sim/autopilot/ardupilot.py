@@ -21,6 +21,8 @@ Behaviour follows shared/MAVLINK.md (verified against SITL) and the ArduPilot so
   touchdown), GCS failsafe (FS_GCS_ENABLE, FS_GCS_TIMEOUT; heartbeats from SYSID_MYGCS only),
   scripted pilot mode switches (ALT_HOLD then holds altitude and ignores attitude targets).
 
+- MAVFTP: ``@PARAM/param.pck`` (the parameters in one file, what MAVProxy fetches first).
+
 Simplifications: RTL lands where it is; STABILIZE/ACRO fly like ALT_HOLD with the sticks centred.
 """
 
@@ -38,7 +40,7 @@ from drivers.sim.autopilot import telemetry
 from drivers.sim.autopilot.base import EmulatorBase
 from drivers.sim.autopilot.control import level_quat, yaw_of_quat
 from drivers.sim.autopilot.flight import Demand, DemandKind
-from drivers.sim.autopilot.params import ParamTable, ardupilot_params
+from drivers.sim.autopilot.params import ParamTable, ardupilot_params, param_pck
 from groundstation.core.types import FlightMode
 
 M = COPTER_MODES
@@ -147,6 +149,13 @@ class ArduPilotEmulator(EmulatorBase):
 
     def guid_timeout_s(self) -> float:
         return max(self.params.get("GUID_TIMEOUT"), 0.1)
+
+    def _ftp_file(self, path: str) -> bytes | None:
+        # AP_Filesystem_Param: "@PARAM/param.pck" (query options such as ?withdefaults=1 are
+        # accepted; this table has no defaults to add, so the file carries none)
+        if path.split("?", 1)[0] == "@PARAM/param.pck":
+            return param_pck(self.params)
+        return None
 
     def _param_denied(self, name: str) -> None:
         self.statustext(mav.MAV_SEVERITY_WARNING, f"Param write denied ({name})")

@@ -1,7 +1,7 @@
 """What the ArduPilot-like and PX4-like emulators share: the update loop, MAVLink services
 (HEARTBEAT, TIMESYNC, PING, COMMAND_LONG/INT with COMMAND_ACK, message intervals, REQUEST_MESSAGE,
-AUTOPILOT_VERSION, the parameter protocol, REQUEST_DATA_STREAM, an empty mission, MAVFTP refused
-cleanly: ftp.py) and the link to
+AUTOPILOT_VERSION, the parameter protocol, REQUEST_DATA_STREAM, an empty mission, MAVFTP reads
+of the personality's virtual files: ftp.py) and the link to
 the flight core. ``update()`` is called by the runner after every physics tick; it does all of the
 emulator's I/O (non-blocking), so it runs the same in real time and in lockstep.
 
@@ -80,6 +80,7 @@ class EmulatorBase:
         """set by the real-time runner: the simulated time its slips gave up, in total"""
         self._slip_at_boot_s = 0.0
         self.link_faults: list[LinkFaultConfig] = list(cfg.sim.link_faults)
+        self.ftp = ftp.FtpServer(self._ftp_file)
         """set by the runner in real time: simulated time now, between ticks (TIMESYNC answers)"""
 
     # --- identity and time --------------------------------------------------------------------
@@ -136,6 +137,7 @@ class EmulatorBase:
         self._last_ctrl_s = None
         self._prearm_next_s = 0.0
         self.reboots += 1
+        self.ftp = ftp.FtpServer(self._ftp_file)
         self._on_reboot()
 
     # --- the loop ---------------------------------------------------------------------------
@@ -296,8 +298,7 @@ class EmulatorBase:
         elif kind == "SETUP_SIGNING":
             self._setup_signing(m)
         elif kind == "FILE_TRANSFER_PROTOCOL":
-            out = ftp.reply(bytes(m.payload))
-            if out is not None:
+            for out in self.ftp.handle(bytes(m.payload)):
                 self.ep.send(self.ep.mav.file_transfer_protocol_encode(
                     0, m.get_srcSystem(), m.get_srcComponent(), list(out)))
         elif kind == "MISSION_REQUEST_LIST":
@@ -453,6 +454,10 @@ class EmulatorBase:
 
     def _on_reboot(self) -> None:
         pass
+
+    def _ftp_file(self, path: str) -> bytes | None:
+        """A virtual file served over MAVFTP (None: no such file)."""
+        return None
 
     def _param_denied(self, name: str) -> None:
         pass

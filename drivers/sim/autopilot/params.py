@@ -113,6 +113,34 @@ class ParamTable:
         return value
 
 
+PCK_MAGIC = 0x671B
+"""ArduPilot's packed parameter file (AP_Filesystem_Param.cpp), without default values"""
+_PCK_TYPE = {ParamType.INT8: (1, "<b"), ParamType.INT16: (2, "<h"), ParamType.INT32: (3, "<i"),
+             ParamType.REAL32: (4, "<f")}
+
+
+def param_pck(table: ParamTable) -> bytes:
+    """ArduPilot's ``@PARAM/param.pck``: header ``<HHH`` (magic, count, total), then per parameter
+    a type byte (1 int8, 2 int16, 3 int32, 4 float), a byte ``common | (suffix_len - 1) << 4``
+    (name bytes shared with the previous name, at most 15; the rest, 1..16 bytes) and the value."""
+    params = table.all()
+    out = bytearray(struct.pack("<HHH", PCK_MAGIC, len(params), len(params)))
+    last = b""
+    for p in params:
+        name = p.name.encode()
+        common = 0
+        while common < min(len(name) - 1, len(last), 15) and name[common] == last[common]:
+            common += 1
+        suffix = name[common:]
+        if not 1 <= len(suffix) <= 16:
+            raise ValueError(f"parameter name {p.name!r}: longer than ArduPilot's 16 characters")
+        code, fmt = _PCK_TYPE.get(p.type, (4, "<f"))
+        value = struct.pack(fmt, int(p.value) if code != 4 else p.value)
+        out += bytes([code, common | (len(suffix) - 1) << 4]) + suffix + value
+        last = name
+    return bytes(out)
+
+
 def ardupilot_params(*, hover: float, guid_timeout_s: float, guid_options: int, angle_boost: int,
                      fs_gcs_enable: int, fs_gcs_timeout_s: float, disarm_delay_s: float,
                      speed_up_cms: float, speed_dn_cms: float, land_speed_cms: float,
