@@ -20,7 +20,6 @@ Behaviour follows shared/MAVLINK.md (verified against SITL) and the ArduPilot so
 - NAV_TAKEOFF in GUIDED, LAND (WPNAV_SPEED_DN, then LAND_SPEED below LAND_ALT_LOW, disarm on
   touchdown), GCS failsafe (FS_GCS_ENABLE, FS_GCS_TIMEOUT; heartbeats from SYSID_MYGCS only),
   scripted pilot mode switches (ALT_HOLD then holds altitude and ignores attitude targets).
-
 - MAVFTP: ``@PARAM/param.pck`` (the parameters in one file, what MAVProxy fetches first).
 
 Simplifications: RTL lands where it is; STABILIZE/ACRO fly like ALT_HOLD with the sticks centred.
