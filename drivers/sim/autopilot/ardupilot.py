@@ -11,12 +11,16 @@ Behaviour follows shared/MAVLINK.md (verified against SITL) and the ArduPilot so
   thrust or climb demand.
 - SET_ATTITUDE_TARGET only in GUIDED / GUIDED_NOGPS (mode_guided.cpp, GCS_MAVLink_Copter.cpp): with
   GUID_OPTIONS bit 3 the thrust is normalised thrust, boosted by 1/cos(tilt of the current attitude)
-  when ATC_ANGLE_BOOST = 1; otherwise a climb rate ((t - 0.5) * 2 * WPNAV_SPEED_UP/DN). After
+  when ATC_ANGLE_BOOST = 1; otherwise a climb rate ((t - 0.5) * 2 * WPNAV_SPEED_UP/DN; 0.5 holds).
+  The option is read per target, so clearing it in flight switches the next target to climb-rate
+  semantics (ModeGuided::set_angle re-initialises the altitude controller at the current climb
+  rate and throttle, and it brakes with AC_PosControl's overspeed gain: control.py). After
   GUID_TIMEOUT without targets it levels (keeping its yaw) and holds altitude with its own
-  controller, still armed and in the same mode; a new target resumes.
+  controller (the same re-initialisation), still armed and in the same mode; a new target resumes.
 - NAV_TAKEOFF in GUIDED, LAND (WPNAV_SPEED_DN, then LAND_SPEED below LAND_ALT_LOW, disarm on
   touchdown), GCS failsafe (FS_GCS_ENABLE, FS_GCS_TIMEOUT; heartbeats from SYSID_MYGCS only),
   scripted pilot mode switches (ALT_HOLD then holds altitude and ignores attitude targets).
+- MAVFTP: ``@PARAM/param.pck`` (the parameters in one file, what MAVProxy fetches first).
 
 Simplifications: RTL lands where it is; STABILIZE/ACRO fly like ALT_HOLD with the sticks centred.
 """
@@ -35,7 +39,7 @@ from drivers.sim.autopilot import telemetry
 from drivers.sim.autopilot.base import EmulatorBase
 from drivers.sim.autopilot.control import level_quat, yaw_of_quat
 from drivers.sim.autopilot.flight import Demand, DemandKind
-from drivers.sim.autopilot.params import ParamTable, ardupilot_params
+from drivers.sim.autopilot.params import ParamTable, ardupilot_params, param_pck
 from groundstation.core.types import FlightMode
 
 M = COPTER_MODES
@@ -144,6 +148,13 @@ class ArduPilotEmulator(EmulatorBase):
 
     def guid_timeout_s(self) -> float:
         return max(self.params.get("GUID_TIMEOUT"), 0.1)
+
+    def _ftp_file(self, path: str) -> bytes | None:
+        # AP_Filesystem_Param: "@PARAM/param.pck" (query options such as ?withdefaults=1 are
+        # accepted; this table has no defaults to add, so the file carries none)
+        if path.split("?", 1)[0] == "@PARAM/param.pck":
+            return param_pck(self.params)
+        return None
 
     def _param_denied(self, name: str) -> None:
         self.statustext(mav.MAV_SEVERITY_WARNING, f"Param write denied ({name})")
