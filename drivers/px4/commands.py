@@ -2,12 +2,20 @@
 forced disarm), mode changes confirmed by the HEARTBEAT (OFFBOARD through the offboard part),
 take-off. Refusals carry PX4's STATUSTEXT reasons.
 
+The flight application names its modes by role, ArduPilot's way: GUIDED (the vehicle's own
+guidance: PX4's Hold, after its Takeoff) and GUIDED_NOGPS (our attitude targets: PX4's Offboard);
+:data:`ROLE_MODES` maps them (the supervisor takes PX4's modes for those roles:
+``flight.supervisor.PX4_MODE_ALIASES``). Offboard is primed with the safe hold (level, hover
+thrust) when no target was sent yet, as PX4 needs the stream first; leaving Offboard stops it first
+(PX4 goes to Hold), then switches: MAVSDK's stop sent after a LAND would override the LAND.
+
 Sets the mode and arming expectations the telemetry part claims; reads the status and the recent
 STATUSTEXT from the telemetry part.
 """
 
 from __future__ import annotations
 
+import logging
 from collections.abc import Callable
 from typing import TYPE_CHECKING
 
@@ -27,7 +35,10 @@ if TYPE_CHECKING:
 CommandLong = Callable[[int, list[float], float], int | None]
 """``command_long(command, params, timeout_s)`` → the final MAV_RESULT, None without one"""
 
+log = logging.getLogger("drivers.px4.link")
+
 ACCEPTED = mav.MAV_RESULT_ACCEPTED
+ROLE_MODES = {FlightMode.GUIDED: FlightMode.HOLD, FlightMode.GUIDED_NOGPS: FlightMode.OFFBOARD}
 
 
 class Px4Commands:
@@ -35,7 +46,8 @@ class Px4Commands:
 
     def __init__(self, action: Action, clock: Clock, cfg: LinkConfig, *, telemetry: Px4Telemetry,
                  offboard: Px4Offboard, command_long: CommandLong,
-                 pending_mode: PendingChange[FlightMode], pending_arm: PendingChange[bool]):
+                 pending_mode: PendingChange[FlightMode], pending_arm: PendingChange[bool],
+                 prime_offboard: Callable[[], None] | None = None):
         self._action = action
         self._clock = clock
         self._cfg = cfg
@@ -44,6 +56,8 @@ class Px4Commands:
         self._command_long = command_long
         self._pending_mode = pending_mode
         self._pending_arm = pending_arm
+        self._prime_offboard = prime_offboard
+        """sends the first setpoint (the safe hold) when Offboard is asked for without a stream"""
 
     def _reasons(self, t0: float) -> tuple[str, ...]:
         self._clock.sleep(self._cfg.statustext_grace_s)
@@ -84,6 +98,7 @@ class Px4Commands:
     def set_mode(self, mode: FlightMode, timeout_s: float = 5.0) -> CommandResult:
         tel = self._tel
         tel.ensure_alive()
+        mode = ROLE_MODES.get(mode, mode)
         if mode not in PX4_MODES:
             return CommandResult(False, None, (f"{mode.value} is not a PX4 mode",))
         t0 = self._clock.now()
@@ -94,6 +109,11 @@ class Px4Commands:
             self._pending_mode.expect(mode, t0 + max(timeout_s, self._cfg.mode_confirm_timeout_s)
                                       + 1.0)
         if mode is FlightMode.OFFBOARD:
+            if not self._offboard.streaming and self._prime_offboard is not None:
+                try:
+                    self._prime_offboard()
+                except Exception as exc:  # CommandRejected: no hover map yet
+                    return CommandResult(False, None, (f"offboard: cannot prime the stream: {exc}",))
             if not self._offboard.streaming:
                 return CommandResult(False, None, ("offboard needs the setpoint stream first: send "
                                                    "attitude targets before set_mode(OFFBOARD)",))
@@ -103,6 +123,11 @@ class Px4Commands:
                 return CommandResult(False, int(getattr(exc, "result", -1)),
                                      self._reasons(t0) or (f"offboard start: {exc}",))
         else:
+            if self._offboard.active:
+                try:
+                    self._offboard.stop()
+                except Exception as exc:  # OffboardError: switch anyway
+                    log.warning("offboard stop before %s: %s", mode.value, exc)
             main, sub = PX4_MODES[mode]
             res = self._command_long(mav.MAV_CMD_DO_SET_MODE,
                                      [mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, int(main), int(sub)],

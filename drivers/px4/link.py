@@ -21,9 +21,11 @@ TIMESYNC exchanges (through the mavlink_direct plugin; the offset maps the telem
 HEARTBEAT then reports a MODE_CHANGED event with ``commanded`` False). Real time only (MAVSDK runs
 on the wall clock); lockstep runs use ArduPilot.
 
-Raw messages: MAVSDK's UDP, TCP and serial connections do not hand out the bytes they send and
-receive (only a ``raw://`` connection, where the application owns the transport, would), so
-:meth:`Px4Link.take_messages` always returns an empty list and nothing is dropped.
+Raw messages (the flight log's flight.tlog): MAVSDK hands out no bytes; it forwards what the
+vehicle sends (and its own HEARTBEAT, not its commands or setpoints) to a local socket the driver
+reads (:mod:`drivers.px4.tap`), and
+:meth:`Px4Link.take_messages` returns them (the oldest dropped beyond 20000, counted in
+``raw_dropped``).
 """
 
 from __future__ import annotations
@@ -41,6 +43,7 @@ from drivers.px4.commands import Px4Commands
 from drivers.px4.direct import Px4Direct
 from drivers.px4.offboard import Px4Offboard
 from drivers.px4.params import Px4Params
+from drivers.px4.tap import Px4Tap
 from drivers.px4.telemetry import Px4Telemetry
 from groundstation.config.link import LinkConfig
 from groundstation.core.control import ControlLimits
@@ -76,8 +79,10 @@ RATE_SETTERS = {
     "GLOBAL_POSITION_INT": "set_rate_velocity_ned", "BATTERY_STATUS": "set_rate_battery",
     "SYS_STATUS": "set_rate_battery", "EXTENDED_SYS_STATE": "set_rate_landed_state",
 }
-#: our stream names → the name the rate meter counts (one per MAVSDK subscription)
-METER_NAME = {"ATTITUDE": "ATTITUDE_QUATERNION", "SYS_STATUS": "BATTERY_STATUS"}
+#: our stream names → the name the rate meter counts (one per MAVSDK subscription). The attitude
+#: arrives as ATTITUDE_QUATERNION and is counted as "ATTITUDE", the stream the application asks
+#: for and the pre-flight report reads (counted under the message's name, it read 0.0 Hz there)
+METER_NAME = {"ATTITUDE_QUATERNION": "ATTITUDE", "SYS_STATUS": "BATTERY_STATUS"}
 
 
 class Px4Link:
@@ -107,6 +112,7 @@ class Px4Link:
         """MAVSDK's telemetry plugin (its ``set_rate_*``)"""
         self._thread: threading.Thread | None = None
         self._running = False
+        self._tap: Px4Tap | None = None
 
     # --- the parts ----------------------------------------------------------------------------
 
@@ -130,6 +136,7 @@ class Px4Link:
 
     def connect(self, timeout_s: float | None = None) -> VehicleIdentity:
         from mavsdk import ComponentType, Configuration, Mavsdk
+        from mavsdk.enums import ForwardingOption
         from mavsdk.plugins.action.action import Action
         from mavsdk.plugins.mavlink_direct.mavlink_direct import MavlinkDirect
         from mavsdk.plugins.offboard.offboard import Offboard
@@ -142,9 +149,17 @@ class Px4Link:
         conf.system_id = self.cfg.system_id
         conf.component_id = self.cfg.component_id
         self._sdk = Mavsdk(conf)
-        result = self._sdk.add_any_connection(self.url)
+        result = self._sdk.add_any_connection_with_forwarding(self.url, ForwardingOption.ON)
         if int(result) != 0:  # ConnectionResult.SUCCESS
+            self._sdk.destroy()
+            self._sdk = None
             raise LinkLost(f"MAVSDK cannot open {self.url}: {result!r}")
+        self._tap = Px4Tap(self.clock, self.cfg.system_id)
+        result = self._sdk.add_any_connection_with_forwarding(self._tap.url, ForwardingOption.ON)
+        if int(result) != 0:
+            log.warning("no flight.tlog: MAVSDK cannot open %s: %r", self._tap.url, result)
+            self._tap.close()
+            self._tap = None
         system = self._sdk.first_autopilot(timeout)
         if system is None:
             self._sdk.destroy()
@@ -160,7 +175,8 @@ class Px4Link:
                                      offboard=self._offboard,
                                      command_long=self._direct.command_long,
                                      pending_mode=self._pending_mode,
-                                     pending_arm=self._pending_arm)
+                                     pending_arm=self._pending_arm,
+                                     prime_offboard=self._prime_offboard)
         self._params = Px4Params(Param(system), self.cfg, ensure_alive=self._tel.ensure_alive)
         self._tel.subscribe(telemetry, direct, system_id)
         ap = system.autopilot_type()
@@ -194,14 +210,16 @@ class Px4Link:
         if self._sdk is not None:
             self._sdk.destroy()
             self._sdk = None
+        if self._tap is not None:
+            self._tap.close()
 
     @property
     def identity(self) -> VehicleIdentity | None:
         return self._identity
 
     def take_messages(self) -> list[RawMessage]:
-        """Always empty: MAVSDK gives no raw bytes on UDP/TCP/serial links (module docstring)."""
-        return []
+        """Both directions since the last call, from MAVSDK's forwarding (module docstring)."""
+        return [] if self._tap is None else self._tap.take()
 
     def _need(self) -> None:
         if self._system is None:
@@ -289,6 +307,14 @@ class Px4Link:
         self._targets_sent += 1
         return SendTiming(encode_s, write_s, g.violations)
 
+    def _prime_offboard(self) -> None:
+        """The safe hold (level at the measured heading, hover thrust) as the first setpoint."""
+        if self._hover is None:
+            raise CommandRejected("no newton-to-throttle map: call set_hover_throttle() first")
+        tn = self._hover[1]
+        hold = safe_hold(self._limits or widest_limits(tn), tn, self._tel.heading_rad)
+        self.send_attitude_target(AttitudeCommand(self.clock.now(), hold.q_ned_frd, hold.thrust_n))
+
     # --- time, status, health -----------------------------------------------------------------
 
     def to_ground_time(self, t_vehicle_s: float) -> float:
@@ -302,7 +328,8 @@ class Px4Link:
         now = self.clock.now()
         tel = self._tel
         with tel.lock:
-            c = dict(tel.counters, timesync_stale=tel.sync.stale_replies, raw_dropped=0,
+            c = dict(tel.counters, timesync_stale=tel.sync.stale_replies,
+                     raw_dropped=0 if self._tap is None else self._tap.dropped,
                      watchdog_offboard_stops=0 if self._offboard is None
                      else self._offboard.watchdog_stops)
             if self._direct is not None:

@@ -63,6 +63,18 @@ class Px4Offboard:
             self._active = True
             self._last_target_s = self._clock.now()
 
+    @property
+    def active(self) -> bool:
+        with self._lock:
+            return self._active
+
+    def stop(self) -> None:
+        """``Offboard.stop()`` (PX4 goes to Hold; raises MAVSDK's OffboardError): before any other
+        mode change, or MAVSDK's stop, sent later by the watchdog, overrides that mode."""
+        with self._lock:
+            self._active = False
+        self._offboard.stop()
+
     def keep_alive(self) -> None:
         """While waiting for PX4 to show OFFBOARD: MAVSDK keeps the stream, no watchdog stop."""
         self._last_target_s = self._clock.now()

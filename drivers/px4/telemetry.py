@@ -172,7 +172,7 @@ class Px4Telemetry:
         self._rates = r
 
     def _on_quaternion(self, q: Any, t: float) -> None:
-        self.meter.tick("ATTITUDE_QUATERNION", t)
+        self.meter.tick("ATTITUDE", t)  # the application's name (link.METER_NAME)
         t_meas = self._stamp("attitude", int(q.timestamp_us), t)
         if t_meas is not None:
             a = convert.attitude(q, self._rates, t_meas, t)

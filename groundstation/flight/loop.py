@@ -46,10 +46,11 @@ from groundstation.flight.readiness import flow_valid_for_s, update_flow_streak
 from groundstation.flight.records import FlightLog, FlowResult, TickRecord
 from groundstation.flight.requests import Request, RequestKind, RequestResult
 from groundstation.flight.snapshot import AppSnapshot, build_snapshot
-from groundstation.flight.supervisor import Supervisor
+from groundstation.flight.supervisor import PX4_MODE_ALIASES, Supervisor
 from groundstation.flight.timing import FrameLatency, LatencyLog, StageClock
 from groundstation.flight.types import CommandMode, Observations
 from groundstation.ports import (
+    AutopilotKind,
     Clock,
     LinkError,
     LinkHealth,
@@ -151,6 +152,8 @@ class FlightApp:
         """Connect the link, request the streams, read and set the parameters, start the video."""
         ident = self.link.connect(timeout_s)
         self.connected = True
+        if ident.autopilot is AutopilotKind.PX4:
+            self.supervisor.mode_aliases = dict(PX4_MODE_ALIASES)
         log.info("connected to %s", ident)
         self.link.request_rates(self.cfg.link.rates_hz())
         self.video.start()

@@ -58,6 +58,14 @@ from groundstation.flight.types import (
 TAKEOFF_REACHED = 0.95
 """the take-off is done at this fraction of its target height"""
 
+PX4_MODE_ALIASES: dict[FlightMode, frozenset[FlightMode]] = {
+    FlightMode.GUIDED: frozenset({FlightMode.HOLD, FlightMode.TAKEOFF}),
+    FlightMode.GUIDED_NOGPS: frozenset({FlightMode.OFFBOARD}),
+}
+"""PX4's modes for the roles the supervisor names ArduPilot's way: the vehicle's own guidance
+(GUIDED: PX4's Takeoff, then Hold) and ours (GUIDED_NOGPS: Offboard attitude). The PX4 driver
+switches to these for the role (drivers/px4/commands.py); they are not the pilot's."""
+
 
 @dataclass
 class Supervisor:
@@ -85,6 +93,9 @@ class Supervisor:
     """when following went on on flow alone after a velocity loss (None: on the velocity)"""
     excitation: Excitation = field(init=False)
     """the latency excitation in HOVER (RequestKind.EXCITE)"""
+
+    mode_aliases: dict[FlightMode, frozenset[FlightMode]] = field(default_factory=dict)
+    """modes that show an expected mode's role (PX4_MODE_ALIASES with PX4; none with ArduPilot)"""
 
     _outbox: list[Action] = field(default_factory=list)
 
@@ -411,7 +422,8 @@ class Supervisor:
         """A mode we did not ask for, once our own last mode change has shown in the heartbeat."""
         if self.expected_mode is None:
             return False
-        if st.mode is self.expected_mode:
+        if st.mode is self.expected_mode or st.mode in self.mode_aliases.get(self.expected_mode,
+                                                                              frozenset()):
             self._mode_confirmed = True
             return False
         if not self._mode_confirmed:

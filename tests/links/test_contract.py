@@ -2,7 +2,11 @@
 (pymavlink)
 against the ArduPilot-like emulator and Px4Link (MAVSDK 4.x) against the PX4-like one, over real
 UDP sockets on loopback, the world stepping in real time. One rig per driver, the tests in order
-(connect → rates → clock → parameters → arming → hover → target timeout → pilot → link loss)."""
+(connect → rates → clock → parameters → arming → hover → target timeout → pilot → link loss).
+
+With ``PX4_SITL`` naming a PX4 SITL build directory (``build/px4_sitl_default``) the same tests
+also run Px4Link against real PX4 v1.15 SIH (``px4-sitl``: tests/links/px4rig.py); skipped with
+the reason otherwise."""
 
 from __future__ import annotations
 
@@ -11,9 +15,9 @@ import time
 
 import pytest
 
-from drivers.sim.world import PilotEvent
 from groundstation.core.types import FlightMode
 from groundstation.ports import AutopilotKind, CommandRejected, LinkEventKind, LinkLost
+from tests.links.px4rig import PX4_SITL_PARAM, make_px4_sitl_rig
 from tests.links.rig import Rig, make_rig
 
 pytestmark = pytest.mark.slow
@@ -21,36 +25,36 @@ pytestmark = pytest.mark.slow
 ESTIMATOR_READY_S = 14.0
 
 
-@pytest.fixture(scope="module", params=["ardupilot", "px4"])
+@pytest.fixture(scope="module", params=["ardupilot", "px4", PX4_SITL_PARAM])
 def rig(request):
-    r = make_rig(request.param, (f"sim.autopilot.estimator_ready_s={ESTIMATOR_READY_S}",
-                                 "sim.autopilot.guid_timeout_s=1.0"))
+    if request.param == "px4-sitl":
+        r = make_px4_sitl_rig()
+    else:
+        r = make_rig(request.param, (f"sim.autopilot.estimator_ready_s={ESTIMATOR_READY_S}",
+                                     "sim.autopilot.guid_timeout_s=1.0"))
     try:
-        r.link.connect(10.0)
+        r.link.connect(10.0 if not r.real else 30.0)
         ok = r.link.request_rates(r.cfg.link.rates_hz())
         assert all(ok.values()), ok
         r.t_rates_s = time.monotonic()
         yield r
     finally:
-        r.link.close()
-        r.runner.stop()
-        r.transport.close()
+        r.close()
 
 
 def test_identify(rig: Rig):
     ident = rig.link.identity
-    kind = AutopilotKind.ARDUPILOT if rig.kind == "ardupilot" else AutopilotKind.PX4
-    assert ident.autopilot is kind and ident.system_id == 1 and ident.vehicle_type == 2
-    assert ident.firmware.startswith("4.7" if rig.kind == "ardupilot" else "1.15")
+    kind = AutopilotKind.ARDUPILOT if rig.autopilot == "ardupilot" else AutopilotKind.PX4
+    assert ident.autopilot is kind and ident.system_id == rig.system_id and ident.vehicle_type == 2
+    assert ident.firmware.startswith(rig.firmware_prefix), ident.firmware
     assert rig.wait(lambda: rig.link.status is not None, 3.0)
 
 
 def test_raw_messages_for_the_flight_log(rig: Rig):
+    # both directions since connect(), nothing dropped yet (PX4: MAVSDK's forwarding, tap.py)
     msgs = rig.link.take_messages()
-    if rig.kind == "ardupilot":  # both directions since connect(), nothing dropped yet
-        assert {m.outgoing for m in msgs} == {True, False}
-    else:  # MAVSDK hands out no raw bytes on a UDP connection
-        assert msgs == []
+    assert {m.outgoing for m in msgs} == {True, False}
+    assert all(m.raw[0] in (0xFD, 0xFE) for m in msgs)
     assert rig.link.health().counters["raw_dropped"] == 0
 
 
@@ -63,14 +67,15 @@ def test_rates_within_ten_percent(rig: Rig):
         assert abs(got - want) <= 0.1 * want, (name, got, want)
     imu = "HIGHRES_IMU"
     assert h.requested_hz[imu] == pytest.approx(15.0, rel=0.02)  # the paper's 15 Hz IMU path
+    # under the application's names, which the pre-flight report reads ("attitude rate")
+    assert h.rates_hz.get("ATTITUDE", 0.0) >= 0.8 * rig.cfg.link.attitude_rate_hz
 
 
 def test_clock_offset_within_2ms_on_loopback(rig: Rig):
     assert rig.wait(lambda: rig.link.health().clock_offset_s is not None, 5.0)
     time.sleep(1.0)
     est = rig.link.health()
-    with rig.runner.lock:
-        true = rig.runner.realtime_epoch_s + rig.world.t_s - rig.emu.time_boot_s
+    true = rig.true_clock_offset_s()
     assert abs(est.clock_offset_s - true) < 0.002, (est.clock_offset_s - true)
     assert est.rtt_s is not None and est.rtt_s < 0.05
     # telemetry is stamped on the ground clock: measured before it arrived, not long before
@@ -80,34 +85,34 @@ def test_clock_offset_within_2ms_on_loopback(rig: Rig):
 
 def test_parameter_round_trip(rig: Rig):
     link = rig.link
-    if rig.kind == "ardupilot":
+    if rig.autopilot == "ardupilot":
         assert link.params.set("GUID_TIMEOUT", 1.0) == pytest.approx(1.0)
         assert link.params.get("GUID_TIMEOUT") == pytest.approx(1.0)
         assert link.params.set("DISARM_DELAY", 12) == 12.0
-        assert link.params.get("MOT_THST_HOVER") == pytest.approx(0.39, abs=1e-6)
+        assert link.params.get("MOT_THST_HOVER") == pytest.approx(rig.hover_param, abs=1e-6)
     else:
         assert link.params.set("COM_OF_LOSS_T", 1.0) == pytest.approx(1.0)
         assert link.params.set("COM_OBL_RC_ACT", 1) == 1.0
-        assert link.params.get("MPC_THR_HOVER") == pytest.approx(0.39, abs=1e-6)
+        assert link.params.get("MPC_THR_HOVER") == pytest.approx(rig.hover_param, abs=1e-6)
     with pytest.raises(CommandRejected):
         link.params.get("NO_SUCH_PARAM", timeout_s=1.5)
     setup = link.params.prepare_attitude_control()
     assert setup.thrust_is_thrust and not setup.angle_boost and setup.target_timeout_ok
-    assert setup.hover_throttle_param == pytest.approx(0.39, abs=1e-6)
-    if rig.kind == "ardupilot":
+    assert setup.hover_throttle_param == pytest.approx(rig.hover_param, abs=1e-6)
+    if rig.autopilot == "ardupilot":
         assert int(link.params.get("GUID_OPTIONS")) & 8 and link.params.get("ATC_ANGLE_BOOST") == 0
 
 
 def test_arming_refused_with_reason_then_accepted(rig: Rig):
-    assert not rig.emu.estimator_ready, "rig set-up slower than the estimator start (machine load)"
-    if rig.kind == "ardupilot":
+    assert not rig.estimator_ready(), "rig set-up slower than the estimator start (machine load)"
+    if rig.autopilot == "ardupilot":
         assert rig.link.commands.set_mode(FlightMode.GUIDED_NOGPS).accepted
         assert rig.link.status.mode is FlightMode.GUIDED_NOGPS
     res = rig.link.commands.arm()
     assert not res.accepted and res.reasons
-    assert any("EKF3" in r or "ekf2" in r for r in res.reasons), res.reasons
+    assert any(w in r for r in res.reasons for w in rig.estimator_words), res.reasons
     assert not rig.link.status.armed
-    assert rig.wait(lambda: rig.emu.estimator_ready, ESTIMATOR_READY_S + 2.0, 0.1)
+    assert rig.wait(rig.estimator_ready, rig.estimator_wait_s, 0.1)
     res = rig.link.commands.arm()
     assert res.accepted, res
     assert rig.link.status.armed
@@ -116,10 +121,10 @@ def test_arming_refused_with_reason_then_accepted(rig: Rig):
 
 
 def test_hover_thrust_holds_height(rig: Rig):
-    mg = rig.world.hover_thrust_n
-    rig.link.set_hover_throttle(rig.world.hover_throttle, mg)  # the TRUE hover, for this test
+    mg = rig.hover_thrust_n
+    rig.link.set_hover_throttle(rig.hover_throttle, mg)  # the TRUE hover (or learned), for this test
     rig.fly(0.3, lambda: 0.2 * mg)
-    if rig.kind == "px4":
+    if rig.autopilot == "px4":
         res = rig.link.commands.set_mode(FlightMode.OFFBOARD)
         assert res.accepted, res
     rig.fly(rig.cfg.sim.autopilot.spool_up_s, lambda: 0.2 * mg)  # ArduPilot: motors spooling
@@ -146,7 +151,7 @@ def test_target_timeout_vehicle_holds_on_its_own(rig: Rig):
     assert not tr.on_ground and rig.link.status.armed
     tilt = math.degrees(math.acos(min(1.0, abs(float(tr.R_ned_frd[2, 2])))))
     assert tilt < 3.0
-    if rig.kind == "ardupilot":  # GUID_TIMEOUT: same mode, own altitude controller
+    if rig.autopilot == "ardupilot":  # GUID_TIMEOUT: same mode, own altitude controller
         assert rig.link.status.mode is FlightMode.GUIDED_NOGPS
     else:  # the driver's offboard watchdog stopped MAVSDK's setpoint repeat: PX4 holds
         ev = [e for e in rig.events[n_events:] if e.kind is LinkEventKind.MODE_CHANGED]
@@ -155,15 +160,13 @@ def test_target_timeout_vehicle_holds_on_its_own(rig: Rig):
 
 
 def test_pilot_takeover_reported_within_one_heartbeat(rig: Rig):
-    mg = rig.world.hover_thrust_n
+    mg = rig.hover_thrust_n
     rig.fly(1.0, lambda: mg)
-    if rig.kind == "px4":
+    if rig.autopilot == "px4":
         assert rig.link.commands.set_mode(FlightMode.OFFBOARD).accepted
     rig.fly(1.0, lambda: mg)
     n = len(rig.events)
-    with rig.runner.lock:
-        rig.emu.pilot_event(PilotEvent(rig.world.t_s, "mode", "ALT_HOLD"))
-        t_switch = time.monotonic()
+    mode, t_switch = rig.pilot_switch()
     found = []
 
     def seen() -> bool:
@@ -173,10 +176,10 @@ def test_pilot_takeover_reported_within_one_heartbeat(rig: Rig):
 
     assert rig.wait(seen, 3.0, 0.05)
     ev = found[0]
-    assert ev.mode is FlightMode.ALT_HOLD and not ev.commanded
+    assert ev.mode is mode and not ev.commanded
     assert ev.t_recv_s - t_switch <= 1.0 + 0.2  # one heartbeat period
     h = rig.height()
-    rig.fly(2.0, lambda: 1.6 * mg)  # ignored in ALT_HOLD
+    rig.fly(2.0, lambda: 1.6 * mg)  # ignored in the pilot's mode
     assert abs(rig.height() - h) < 0.5
 
 
@@ -187,8 +190,7 @@ def test_link_loss_reported_within_2s(rig: Rig):
     rig.poll()
     h = rig.link.health()
     assert h.message_age_s < 0.5 and h.message_age_s <= h.heartbeat_age_s + 1e-6, h
-    rig.runner.stop()
-    rig.transport.close()
+    rig.cut_link()
     t_stop = time.monotonic()
     assert rig.wait(lambda: not rig.link.health().connected, 3.0, 0.02)
     assert time.monotonic() - t_stop <= 2.0
