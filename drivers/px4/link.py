@@ -154,7 +154,7 @@ class Px4Link:
             self._sdk.destroy()
             self._sdk = None
             raise LinkLost(f"MAVSDK cannot open {self.url}: {result!r}")
-        self._tap = Px4Tap(self.clock, self.cfg.system_id)
+        self._tap = Px4Tap(self.clock, self.cfg.system_id, on_timesync=self._tel.on_raw_timesync)
         result = self._sdk.add_any_connection_with_forwarding(self._tap.url, ForwardingOption.ON)
         if int(result) != 0:
             log.warning("no flight.tlog: MAVSDK cannot open %s: %r", self._tap.url, result)
@@ -178,7 +178,7 @@ class Px4Link:
                                      pending_arm=self._pending_arm,
                                      prime_offboard=self._prime_offboard)
         self._params = Px4Params(Param(system), self.cfg, ensure_alive=self._tel.ensure_alive)
-        self._tel.subscribe(telemetry, direct, system_id)
+        self._tel.subscribe(telemetry, direct, system_id, timesync_from_direct=self._tap is None)
         ap = system.autopilot_type()
         autopilot = {1: AutopilotKind.PX4, 2: AutopilotKind.ARDUPILOT}.get(int(ap),
                                                                          AutopilotKind.OTHER)

@@ -93,8 +93,11 @@ class Px4Telemetry:
 
     # --- subscriptions (MAVSDK callback thread) -----------------------------------------------
 
-    def subscribe(self, telemetry: Telemetry, direct: MavlinkDirect, system_id: int) -> None:
-        """Subscribe to the streams of the autopilot ``system_id`` (now connected)."""
+    def subscribe(self, telemetry: Telemetry, direct: MavlinkDirect, system_id: int,
+                  timesync_from_direct: bool = False) -> None:
+        """Subscribe to the streams of the autopilot ``system_id`` (now connected). TIMESYNC
+        replies come from the driver's tap (:meth:`on_raw_timesync`; see drivers/px4/tap.py), or
+        with ``timesync_from_direct`` from mavlink_direct (which never delivers PX4 v1.15's)."""
         self._system_id = system_id
         g = self._guard
         telemetry.subscribe_attitude_angular_velocity_body(g(self._on_rates))
@@ -106,7 +109,8 @@ class Px4Telemetry:
         telemetry.subscribe_status_text(g(self._on_text))
         telemetry.subscribe_landed_state(g(self._on_landed))
         direct.subscribe_message("HEARTBEAT", g(self._on_heartbeat))
-        direct.subscribe_message("TIMESYNC", g(self._on_timesync))
+        if timesync_from_direct:
+            direct.subscribe_message("TIMESYNC", g(self._on_timesync))
         with self.lock:
             self.last_rx_s = self._clock.now()
             self.connected = True
@@ -249,12 +253,18 @@ class Px4Telemetry:
             kind = LinkEventKind.ARMED if armed else LinkEventKind.DISARMED
             self.samples.append(LinkEvent(t, kind, "", mode, None, commanded))
 
+    def on_raw_timesync(self, system_id: int, tc1: int, ts1: int, t_recv_s: float) -> None:
+        """A TIMESYNC from the tap (any thread), through the same guard as MAVSDK's callbacks."""
+        self._guard(lambda _data, t: self._timesync(system_id, tc1, ts1, t))(None)
+
     def _on_timesync(self, msg: Any, t: float) -> None:
-        if self._system_id is not None and msg.system_id != self._system_id:
+        f = convert.fields(msg)
+        self._timesync(int(msg.system_id), int(f.get("tc1", 0)), int(f.get("ts1", 0)), t)
+
+    def _timesync(self, system_id: int, tc1: int, ts1: int, t: float) -> None:
+        if self._system_id is not None and system_id != self._system_id:
             self.counters["foreign_system"] += 1
             return
-        f = convert.fields(msg)
-        tc1, ts1 = int(f.get("tc1", 0)), int(f.get("ts1", 0))
         if tc1 != 0:
             before = self.sync.reboots
             self.sync.on_reply(tc1, ts1, t)

@@ -159,6 +159,12 @@ def run(args: argparse.Namespace) -> int:
     dash = None
     try:
         stop.wait(3.0)  # let rates, clock sync and video settle before the report
+        if plan is not None and not app.preflight.ok:  # e.g. PX4 before its EKF is aligned
+            print(f"pre-flight not ready yet: waiting up to {cfg.flight.preflight_wait_s:g} s",
+                  flush=True)
+            end = clock.now() + cfg.flight.preflight_wait_s
+            while not app.preflight.ok and clock.now() < end and not stop.wait(0.5):
+                pass
         print(app.preflight.text(), flush=True)
         if not app.preflight.ok and plan is not None:
             print("pre-flight checks failed: not flying the plan", file=sys.stderr)

@@ -56,6 +56,11 @@ class FlightConfig:
         15.0, lo=0.0, hi=600.0, unit="s",
         doc="plan: wait this long for take-off and engage readiness, then give up with the reasons",
     )
+    preflight_wait_s: float = param(
+        60.0, lo=0.0, hi=600.0, unit="s",
+        doc="fly --plan: wait this long for the pre-flight checks to pass before giving up (PX4 "
+            "streams its attitude only once its EKF is aligned, 30-40 s after boot on SIH)",
+    )
     follow_time_s: float = param(45.0, lo=1.0, hi=3600.0, unit="s", doc="plan: follow this long")
     follow_distance_m: float = param(
         0.0, lo=0.0, hi=10000.0, unit="m", doc="plan: or until this distance is flown (0 = time only)"

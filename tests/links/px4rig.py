@@ -76,6 +76,7 @@ class Px4SitlRig(FlightRig):
     firmware_prefix = "1.15"
     estimator_words = ("Preflight Fail", "ekf2", "EKF")
     estimator_wait_s = 60.0
+    estimator_streams = ("ATTITUDE", "GLOBAL_POSITION_INT")
 
     @property
     def system_id(self) -> int:

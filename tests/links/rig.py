@@ -126,6 +126,11 @@ class Rig(FlightRig):
     """an arming refusal before the estimator is ready names it"""
 
     @property
+    def estimator_streams(self) -> tuple[str, ...]:
+        """streams the vehicle sends only once its estimator is ready (PX4)"""
+        return ("ATTITUDE", "GLOBAL_POSITION_INT") if self.kind == "px4" else ()
+
+    @property
     def estimator_wait_s(self) -> float:
         return self.cfg.sim.autopilot.estimator_ready_s + 2.0
 

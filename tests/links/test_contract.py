@@ -58,17 +58,30 @@ def test_raw_messages_for_the_flight_log(rig: Rig):
     assert rig.link.health().counters["raw_dropped"] == 0
 
 
+def _assert_rates(rig: Rig, names: set[str]) -> None:
+    h = rig.link.health()
+    for name, want in h.requested_hz.items():
+        if name in names:
+            got = h.rates_hz.get(name, 0.0)
+            assert abs(got - want) <= 0.1 * want, (name, got, want)
+
+
 def test_rates_within_ten_percent(rig: Rig):
+    """PX4 sends ATTITUDE(_QUATERNION) and GLOBAL_POSITION_INT only once its EKF is aligned (so
+    does the emulated PX4): those are checked in the arming test, which waits for that."""
     time.sleep(max(0.0, rig.t_rates_s + rig.cfg.link.rate_window_s + 1.0 - time.monotonic()))
     h = rig.link.health()
     assert h.requested_hz
-    for name, want in h.requested_hz.items():
-        got = h.rates_hz.get(name, 0.0)
-        assert abs(got - want) <= 0.1 * want, (name, got, want)
+    early = set(h.requested_hz) - set(rig.estimator_streams)
+    _assert_rates(rig, early)
     imu = "HIGHRES_IMU"
     assert h.requested_hz[imu] == pytest.approx(15.0, rel=0.02)  # the paper's 15 Hz IMU path
     # under the application's names, which the pre-flight report reads ("attitude rate")
-    assert h.rates_hz.get("ATTITUDE", 0.0) >= 0.8 * rig.cfg.link.attitude_rate_hz
+    assert h.requested_hz["ATTITUDE"] == pytest.approx(rig.cfg.link.attitude_rate_hz, rel=0.02)
+    if "ATTITUDE" in early:
+        assert h.rates_hz.get("ATTITUDE", 0.0) >= 0.8 * rig.cfg.link.attitude_rate_hz
+    else:
+        assert h.rates_hz.get("ATTITUDE", 0.0) == 0.0  # none before the estimator is ready
 
 
 def test_clock_offset_within_2ms_on_loopback(rig: Rig):
@@ -113,6 +126,10 @@ def test_arming_refused_with_reason_then_accepted(rig: Rig):
     assert any(w in r for r in res.reasons for w in rig.estimator_words), res.reasons
     assert not rig.link.status.armed
     assert rig.wait(rig.estimator_ready, rig.estimator_wait_s, 0.1)
+    if rig.estimator_streams:  # streaming now, at the requested rates (a whole rate window)
+        t_ready = time.monotonic()
+        rig.wait(lambda: time.monotonic() - t_ready > rig.cfg.link.rate_window_s + 0.5, 10.0, 0.1)
+        _assert_rates(rig, set(rig.estimator_streams))
     res = rig.link.commands.arm()
     assert res.accepted, res
     assert rig.link.status.armed

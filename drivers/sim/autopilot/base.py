@@ -188,6 +188,8 @@ class EmulatorBase:
             due = [m for m in due if m not in POSITION_MESSAGES]
         if fault is not LinkFaultKind.TELEMETRY:
             for mid in due:
+                if self.withheld(mid):
+                    continue
                 builder = telemetry.BUILDERS.get(mid)
                 msg = builder(self) if builder is not None else None
                 if msg is not None:
@@ -269,7 +271,7 @@ class EmulatorBase:
                 # the runner's clock between ticks has the slips in it already
                 t_now = t + self.clock_slip_s if rt is None else rt() - self._boot_origin_s
                 t_now -= self._slip_at_boot_s
-                self.ep.send(self.ep.mav.timesync_encode(max(1, int(t_now * 1e9)), m.ts1))
+                self._timesync_reply(max(1, int(t_now * 1e9)), int(m.ts1))
         elif kind == "PING":
             if m.target_system == 0:
                 self.ep.send(self.ep.mav.ping_encode(m.time_usec, m.seq, m.get_srcSystem(),
@@ -438,6 +440,13 @@ class EmulatorBase:
 
     def _flight_event(self, name: str, t: float) -> None:
         pass
+
+    def withheld(self, msg_id: int) -> bool:
+        """A stream the personality does not send now (PX4: its estimator's, before alignment)."""
+        return False
+
+    def _timesync_reply(self, tc1_ns: int, ts1: int) -> None:
+        self.ep.send(self.ep.mav.timesync_encode(tc1_ns, ts1))
 
     def _periodic(self, t: float) -> None:
         pass

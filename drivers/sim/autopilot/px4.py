@@ -6,7 +6,13 @@
 - MAVSDK's handshake: REQUEST_MESSAGE(AUTOPILOT_VERSION) and REQUEST_AUTOPILOT_CAPABILITIES answered
   with capabilities including MAVLINK2 and PARAM_ENCODE_BYTEWISE (integer parameters travel
   byte-wise in the float field), PING answered, the parameter protocol, SET_MESSAGE_INTERVAL in µs.
-- default streams at modest rates (PX4 streams without being asked, unlike ArduPilot).
+- default streams at modest rates (PX4 streams without being asked, unlike ArduPilot); ATTITUDE,
+  ATTITUDE_QUATERNION and GLOBAL_POSITION_INT only once the estimator is ready (PX4's EKF publishes
+  vehicle_attitude and vehicle_global_position only once aligned: v1.15 SIH, 30-35 s after boot;
+  requested or not, nothing of them before).
+- TIMESYNC answered as v1.15 answers it (mavlink_timesync.cpp: the reply's ``target_system`` /
+  ``target_component`` are left uninitialised; measured 200 / 111 on SIH): a client that drops
+  messages addressed to another system (MAVSDK 4.x does) never sees the reply.
 - offboard: SET_ATTITUDE_TARGET (quaternion + normalised thrust 0..1, no angle boost) is stored in
   any mode; switching to OFFBOARD is refused (TEMPORARILY_REJECTED) unless setpoints arrived in the
   last 0.5 s; in OFFBOARD, setpoints missing 0.5 s + COM_OF_LOSS_T trigger the COM_OBL_RC_ACT
@@ -20,6 +26,7 @@
 from __future__ import annotations
 
 import math
+import struct
 from typing import Any
 
 import numpy as np
@@ -32,6 +39,10 @@ from drivers.sim.autopilot.params import ParamTable, px4_params
 from groundstation.core.types import FlightMode
 
 OFFBOARD_STALE_S = 0.5
+ESTIMATOR_STREAMS = frozenset({mav.MAVLINK_MSG_ID_ATTITUDE, mav.MAVLINK_MSG_ID_ATTITUDE_QUATERNION,
+                               mav.MAVLINK_MSG_ID_GLOBAL_POSITION_INT})
+PX4_TIMESYNC_TARGET_GARBAGE = (200, 111)
+TIMESYNC_CRC_EXTRA = 34
 FORCE_MAGIC = 21196.0
 NOT_ARMABLE = {(Px4Main.AUTO, Px4AutoSub.LAND), (Px4Main.AUTO, Px4AutoSub.RTL)}
 DEFAULT_STREAMS_HZ = {
@@ -115,6 +126,32 @@ class Px4Emulator(EmulatorBase):
 
     def land_alt_low_m(self) -> float:
         return 1.0
+
+    # --- streams and TIMESYNC as v1.15 has them ---------------------------------------------------
+
+    def withheld(self, msg_id: int) -> bool:
+        return msg_id in ESTIMATOR_STREAMS and not self.estimator_ready
+
+    def _timesync_reply(self, tc1_ns: int, ts1: int) -> None:
+        """The MAVLink 2 reply with PX4's stack garbage in the target fields (module docstring);
+        the plain one when signing (the emulator's signed links are not PX4's)."""
+        if self.ep.signing:
+            super()._timesync_reply(tc1_ns, ts1)
+            return
+        from pymavlink.mavutil import x25crc
+
+        codec = self.ep.codec
+        with codec._lock:  # noqa: SLF001 - the sequence number is the codec's
+            seq = codec._mav.seq  # noqa: SLF001
+            codec._mav.seq = (seq + 1) % 256  # noqa: SLF001
+            codec.sent += 1
+        payload = struct.pack("<qqBB", tc1_ns, ts1, *PX4_TIMESYNC_TARGET_GARBAGE)
+        head = struct.pack("<BBBBBBBHB", 0xFD, len(payload), 0, 0, seq, self.ep.system_id, 1,
+                           111 & 0xFFFF, 111 >> 16)
+        crc = x25crc(head[1:] + payload)
+        crc.accumulate(bytes([TIMESYNC_CRC_EXTRA]))
+        if not self.ep.muted:
+            self.ep.transport.write(head + payload + struct.pack("<H", crc.crc))
 
     # --- message intervals (PX4 keeps microseconds) -------------------------------------------
 
