@@ -73,8 +73,9 @@ class Px4SitlRig(FlightRig):
     autopilot = "px4"
     real = True
     learn_hover = True
+    calm_vz_mps = 0.1
     firmware_prefix = "1.15"
-    estimator_words = ("Preflight Fail", "ekf2", "EKF")
+    estimator_words = ("Preflight Fail", "ekf2", "EKF", "health failures")
     estimator_wait_s = 60.0
     estimator_streams = ("ATTITUDE", "GLOBAL_POSITION_INT")
 
@@ -127,8 +128,9 @@ def make_px4_sitl_rig(overrides: tuple[str, ...] = ()) -> Px4SitlRig:
     observer = None
     try:
         observer = Px4Observer(px4.gcs_url, clock).start()
-        if not observer.wait(lambda o: o.pose() is not None, 30.0):
-            raise AssertionError(f"no pose from PX4 on {px4.gcs_url}: {px4.output()[-800:]}")
+        # no attitude before the EKF is aligned (30-40 s): the heartbeat and parameters only
+        if not observer.wait(lambda o: o.target_system is not None, 30.0):
+            raise AssertionError(f"no HEARTBEAT from PX4 on {px4.gcs_url}: {px4.output()[-800:]}")
         mass = observer.param("SIH_MASS")
         t_max = observer.param("SIH_T_MAX")
         hover_param = observer.param("MPC_THR_HOVER")

@@ -37,6 +37,8 @@ class FlightRig:
     events: list[LinkEvent]
     learn_hover = False
     """settle_at also learns the hover throttle (a real autopilot's is not known exactly)"""
+    calm_vz_mps = 0.02
+    """settle_at: at rest below this climb rate (a real autopilot's estimate is noisier)"""
 
     @property
     def hover_thrust_n(self) -> float:
@@ -76,12 +78,12 @@ class FlightRig:
         while time.monotonic() < end:
             tr = self.truth()
             e, vz = h_m + float(tr.p_ned[2]), -float(tr.v_ned[2])
-            if self.learn_hover:
-                bias = min(max(bias + 0.05 * 0.05 * e, -0.3), 0.3)
+            if self.learn_hover and abs(e) < 0.3:  # no wind-up in the climb
+                bias = min(max(bias + 0.02 * 0.05 * e, -0.3), 0.3)
             ratio = 1.0 + min(max(0.4 * e - 0.3 * vz + bias, -0.4), 0.4)
             self.target(mg * ratio)
             self.poll()
-            calm = abs(e) < 0.1 and abs(vz) < 0.02
+            calm = abs(e) < 0.1 and abs(vz) < self.calm_vz_mps
             calm_since = (calm_since or time.monotonic()) if calm else None
             calm_ratios = calm_ratios + [ratio] if calm else []
             if calm_since is not None and time.monotonic() - calm_since > (

@@ -33,7 +33,8 @@ def test_px4_sitl_starts_and_stops_on_a_free_instance(tmp_path):
     with Px4Sitl(Px4SitlOptions(Path(BUILD), log_dir=tmp_path)) as px4:
         obs = Px4Observer(px4.gcs_url, MonotonicClock()).start()
         try:
-            assert obs.wait(lambda o: o.pose() is not None, 20.0), px4.output()[-500:]
+            assert obs.wait(lambda o: o.last("LOCAL_POSITION_NED") is not None, 20.0), \
+                px4.output()[-500:]
             assert obs.target_system == px4.system_id
             assert obs.clock_offset_s() is not None
         finally:
@@ -54,8 +55,8 @@ def test_fly_plan_auto_takes_off_hovers_and_lands_on_real_px4(tmp_path):
         cam = None
         heights: list[float] = []
         try:
-            assert obs.wait(lambda o: o.pose() is not None, 20.0)
-            cam = Px4Camera(cfg, obs).start()
+            assert obs.wait(lambda o: o.target_system is not None, 20.0)
+            cam = Px4Camera(cfg, obs).start()  # frames once PX4 has an attitude (EKF aligned)
             argv = ["fly", "--autopilot", "px4", "--vehicle", px4.offboard_url, "--video", cam.url,
                     "--config", "configs/scenarios/flat.toml", "--plan", "auto", "--no-web",
                     "--duration", "110", "--report", str(report), "--log-dir", str(tmp_path)]
