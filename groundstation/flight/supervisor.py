@@ -177,8 +177,9 @@ class Supervisor:
             self._fallback(t, FallbackMode.LAND, "link back after a loss", FlightState.LANDING)
             return CommandMode.NONE
 
-        # the pilot's switch always wins
-        if self._pilot_override(st, t) and s in AIRBORNE | {FlightState.ARMED}:
+        # the pilot's switch always wins; a mode change that comes with the disarm is the landing's
+        # end (PX4 goes from Land to Hold as it disarms), handled below
+        if st.armed and self._pilot_override(st, t) and s in AIRBORNE | {FlightState.ARMED}:
             self._pilot = True
             self._failsafe(t, FailsafeKind.PILOT_OVERRIDE, "stop commanding",
                            f"vehicle switched to {st.mode.value}, expected "

@@ -9,7 +9,7 @@ from groundstation.core.safety import FailsafeKind
 from groundstation.core.types import FlightMode, VehicleStatus
 from groundstation.flight.fsm import FlightState, Fsm
 from groundstation.flight.requests import Request, RequestKind
-from groundstation.flight.supervisor import Supervisor
+from groundstation.flight.supervisor import PX4_MODE_ALIASES, Supervisor
 from groundstation.flight.types import ActionKind, CommandMode, Observations
 
 
@@ -74,7 +74,7 @@ def rig():
     return cfg, fsm, veh, sup
 
 
-def fly_to_following(cfg, fsm, veh, sup):
+def fly_to_following(cfg, fsm, veh, sup, guided_mode=FlightMode.GUIDED):
     t = 0.0
     for _ in range(3):
         sup.step(obs(veh, t))
@@ -85,7 +85,7 @@ def fly_to_following(cfg, fsm, veh, sup):
         sup.step(obs(veh, t))
         veh.settle(t)
         t += 0.1
-    assert fsm.state is FlightState.ARMED and veh.mode is FlightMode.GUIDED
+    assert fsm.state is FlightState.ARMED and veh.mode is guided_mode
     assert sup.request(Request(RequestKind.TAKEOFF), obs(veh, t)).accepted
     veh.settle(t)
     sup.step(obs(veh, t, height_m=0.5))
@@ -322,3 +322,51 @@ def test_arm_give_up_names_the_time_and_no_invented_prearm_failure(rig):
     f = sup.failsafes[-1]
     assert f.reason.startswith(f"arm: not armed after {cfg.flight.arm_timeout_s:g} s"), f
     assert "EKF attitude is bad" in f.reason
+
+
+class Px4Vehicle(Vehicle):
+    """Switches to PX4's mode for each role, as drivers/px4/commands.py does (GUIDED: Hold,
+    GUIDED_NOGPS: Offboard)."""
+
+    ROLE = {FlightMode.GUIDED: FlightMode.HOLD, FlightMode.GUIDED_NOGPS: FlightMode.OFFBOARD}
+
+    def settle(self, t):
+        super().settle(t)
+        self.mode = self.ROLE.get(self.mode, self.mode)
+
+
+def _px4_rig(aliases):
+    cfg = load_config()
+    fsm = Fsm(0.0)
+    veh = Px4Vehicle()
+    sup = Supervisor(cfg, fsm, mode_aliases=dict(PX4_MODE_ALIASES) if aliases else {})
+    veh.sup = sup
+    return cfg, fsm, veh, sup
+
+
+def test_px4_modes_for_the_roles_are_not_the_pilot_and_land_ends_disarmed_in_hold():
+    cfg, fsm, veh, sup = _px4_rig(aliases=True)
+    t = fly_to_following(cfg, fsm, veh, sup, guided_mode=FlightMode.HOLD)
+    assert veh.mode is FlightMode.OFFBOARD and fsm.state is FlightState.FOLLOWING
+    assert sup.request(Request(RequestKind.LAND), obs(veh, t)).accepted
+    veh.settle(t)
+    assert fsm.state is FlightState.LANDING and veh.mode is FlightMode.LAND
+    veh.mode, veh.armed = FlightMode.HOLD, False  # PX4 after touchdown: Hold as it disarms
+    sup.step(obs(veh, t + 5))
+    assert fsm.state is FlightState.DISARMED
+    assert not [f for f in sup.failsafes if f.kind is FailsafeKind.PILOT_OVERRIDE]
+
+
+def test_px4_hold_without_the_aliases_is_the_pilot():
+    cfg, fsm, veh, sup = _px4_rig(aliases=False)
+    t = 0.0
+    for _ in range(3):
+        sup.step(obs(veh, t))
+        t += 0.1
+    assert sup.request(Request(RequestKind.ARM), obs(veh, t)).accepted
+    for _ in range(50):  # armed in HOLD, expected GUIDED: the pilot once the grace is over
+        sup.step(obs(veh, t))
+        veh.settle(t)
+        t += 0.1
+    assert fsm.state is FlightState.ABORTED
+    assert sup.failsafes[-1].kind is FailsafeKind.PILOT_OVERRIDE

@@ -31,7 +31,7 @@ def test_identity_custom_mode_and_capabilities():
     assert (hb.type, hb.autopilot) == (2, mav.MAV_AUTOPILOT_PX4)
     assert hb.base_mode & mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
     assert px4_split(hb.custom_mode) == (Px4Main.MANUAL, 0)
-    assert {"SYS_STATUS", "ATTITUDE_QUATERNION"} <= {m.get_type() for m in msgs}  # default streams
+    assert {"SYS_STATUS", "EXTENDED_SYS_STATE"} <= {m.get_type() for m in msgs}  # default streams
     assert c.ack(mav.MAV_CMD_REQUEST_MESSAGE, mav.MAVLINK_MSG_ID_AUTOPILOT_VERSION) == ACCEPTED
     v = c.last("AUTOPILOT_VERSION")
     assert v.capabilities & mav.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE
@@ -132,3 +132,28 @@ def test_takeoff_to_mis_takeoff_alt_then_hold():
     assert mode_of(c) == (Px4Main.AUTO, Px4AutoSub.LOITER)
     assert math.isfinite(c.world.truth.p_ned[0])
     assert px4_custom_mode(Px4Main.AUTO, Px4AutoSub.LOITER) == (4 << 16) | (3 << 24)
+
+
+def test_estimator_streams_only_once_ready_as_px4_v115():
+    """PX4's EKF publishes vehicle_attitude / vehicle_global_position only once aligned (SIH:
+    30-35 s): no ATTITUDE, ATTITUDE_QUATERNION or GLOBAL_POSITION_INT before, requested or not."""
+    c = px4("sim.autopilot.estimator_ready_s=3")
+    c.command(mav.MAV_CMD_SET_MESSAGE_INTERVAL, mav.MAVLINK_MSG_ID_ATTITUDE_QUATERNION, 1e6 / 15)
+    early = {m.get_type() for m in c.run(2.5)}
+    assert not early & {"ATTITUDE", "ATTITUDE_QUATERNION", "GLOBAL_POSITION_INT"}
+    assert "LOCAL_POSITION_NED" in early
+    late = [m.get_type() for m in c.run(2.0)]
+    assert late.count("ATTITUDE_QUATERNION") >= 12 and "GLOBAL_POSITION_INT" in late  # 15 Hz
+
+
+def test_timesync_reply_addressed_like_px4_v115():
+    """v1.15 leaves the reply's target_system / target_component uninitialised (200 / 111 on SIH):
+    a client that drops messages for another system (MAVSDK 4.x) never sees it."""
+    c = px4()
+    c.run(0.2)
+    c.send("timesync", 0, 123456789)
+    replies = [m for m in c.run(0.2) if m.get_type() == "TIMESYNC" and m.ts1 == 123456789]
+    assert len(replies) == 1 and replies[0].tc1 > 0
+    raw = bytes(replies[0].get_msgbuf())
+    assert raw[0] == 0xFD and raw[1] == 18  # the MAVLink 2 extension fields are there
+    assert tuple(raw[10 + 16:10 + 18]) == (200, 111)

@@ -33,8 +33,8 @@ def test_px4_sitl_starts_and_stops_on_a_free_instance(tmp_path):
     with Px4Sitl(Px4SitlOptions(Path(BUILD), log_dir=tmp_path)) as px4:
         obs = Px4Observer(px4.gcs_url, MonotonicClock()).start()
         try:
-            assert obs.wait(lambda o: o.last("LOCAL_POSITION_NED") is not None, 20.0), \
-                px4.output()[-500:]
+            assert obs.wait(lambda o: o.target_system is not None
+                            and o.last("LOCAL_POSITION_NED") is not None, 20.0), px4.output()[-500:]
             assert obs.target_system == px4.system_id
             assert obs.clock_offset_s() is not None
         finally:
