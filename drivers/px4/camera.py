@@ -10,6 +10,12 @@ and serves it as MJPEG over HTTP like the ArduPilot SITL bridge (drivers/sitl/br
     ...
     cam.stop()
 
+or in its own process (off the ground station's interpreter lock, as the ArduPilot bridge's physics
+runs), with its own observer on PX4's GCS link:
+
+    with camera_process(gcs_url, "flat", overrides) as child:   # python -m drivers.px4.camera
+        child.ready["mjpeg_url"]
+
 Differences from the ArduPilot bridge, where the physics is ours: the pose is PX4's estimate, not
 the truth (SIH keeps that inside), it is 0-20 ms old at each capture (50 Hz stream), and the frame
 has no scripted latency (``sim.camera.latency_s`` is not applied: the video delay is the
@@ -20,13 +26,21 @@ resting at the origin.
 
 from __future__ import annotations
 
+import argparse
 import logging
+import os
+import signal
+import sys
 import threading
 import time
+from collections.abc import Sequence
+from pathlib import Path
 
 import numpy as np
 
+from drivers.clock import MonotonicClock
 from drivers.px4.observer import Px4Observer
+from drivers.sim.childproc import ChildProcess, LineOut, stop_on_stdin_eof
 from drivers.sim.mjpeg import MjpegServer
 from drivers.sim.world import World
 from groundstation.config import Config
@@ -89,3 +103,49 @@ class Px4Camera:
 
     def __exit__(self, *exc: object) -> None:
         self.stop()
+
+
+def camera_process(gcs_url: str, scenario: str, overrides: Sequence[str] = (),
+                   log_dir: Path | None = None) -> ChildProcess:
+    """The camera in its own process (not started: use it as a context manager)."""
+    args = ["--gcs-url", gcs_url, "--scenario", scenario]
+    for o in overrides:
+        args += ["--set", o]
+    return ChildProcess("drivers.px4.camera", args, name="px4-camera", log_dir=log_dir,
+                        log_name="px4-camera.log")
+
+
+def main(argv: list[str] | None = None) -> int:
+    from groundstation.config.root import load_scenario
+
+    p = argparse.ArgumentParser(prog="python -m drivers.px4.camera", description=__doc__,
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--gcs-url", required=True, help="PX4's GCS link, e.g. udpout:127.0.0.1:18570")
+    p.add_argument("--scenario", required=True, help="terrain, texture and camera of this scenario")
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
+    p.add_argument("--port", type=int, default=0, help="MJPEG port (0: a free one)")
+    args = p.parse_args(argv)
+    logging.basicConfig(level=logging.WARNING, stream=sys.stderr)
+    out = LineOut(sys.stdout)
+    cfg = load_scenario(args.scenario, args.set)
+    stop = threading.Event()
+    signal.signal(signal.SIGTERM, lambda *_: stop.set())
+    signal.signal(signal.SIGINT, lambda *_: stop.set())
+    stop_on_stdin_eof(stop)
+    observer = Px4Observer(args.gcs_url, MonotonicClock(), system_id=253).start()
+    cam = Px4Camera(cfg, observer, port=args.port).start()
+    try:
+        out.send("READY", {"mjpeg_url": cam.url, "pid": os.getpid()})
+        while not stop.wait(1.0):
+            out.send("STATUS", {"frames": cam.frames, "skipped": cam.skipped})
+    finally:
+        cam.stop()
+        observer.stop()
+        out.send("STATUS", {"frames": cam.frames, "skipped": cam.skipped})
+    return 0
+
+
+if __name__ == "__main__":
+    code = main()
+    sys.stdout.flush()
+    os._exit(code)  # as drivers/sitl/serve.py: OpenCV's texture threads may still run

@@ -10,17 +10,15 @@ SIH has no camera: the built-in camera renders the view from PX4's own pose on i
 from __future__ import annotations
 
 import json
-import time
 from pathlib import Path
 
 import pytest
 
 from drivers.clock import MonotonicClock
-from drivers.px4.camera import Px4Camera
+from drivers.px4.camera import camera_process
 from drivers.px4.observer import Px4Observer
 from drivers.px4.sitl import Px4Sitl, Px4SitlOptions
 from groundstation.cli.main import main as cli_main
-from groundstation.config import load_scenario
 from tests.links.px4rig import BUILD, skip_marks
 
 pytestmark = [pytest.mark.slow, *skip_marks()]
@@ -46,35 +44,27 @@ def test_px4_sitl_starts_and_stops_on_a_free_instance(tmp_path):
 
 def test_fly_plan_auto_takes_off_hovers_and_lands_on_real_px4(tmp_path):
     """``groundstation fly --autopilot px4 --plan auto`` as a user runs it, with the built-in
-    camera fed by PX4's pose: pre-flight OK, armed, taken off (PX4's Takeoff), hovering, landed and
-    disarmed; the flight log with its tlog."""
-    cfg = load_scenario("flat", FLY)
+    camera in its own process fed by PX4's pose (PX4's GCS link): the pre-flight passes (attitude
+    rate, clock sync, video), PX4 arms, takes off (its Takeoff, then Hold), hovers, lands and
+    disarms; the flight log has its tlog. The follow part on flat ground may end in a flow
+    failsafe (then LAND): the test asserts the take-off, hover and landing."""
     report = tmp_path / "report.json"
-    with Px4Sitl(Px4SitlOptions(Path(BUILD))) as px4:
-        obs = Px4Observer(px4.gcs_url, MonotonicClock()).start()
-        cam = None
-        heights: list[float] = []
-        try:
-            assert obs.wait(lambda o: o.target_system is not None, 20.0)
-            cam = Px4Camera(cfg, obs).start()  # frames once PX4 has an attitude (EKF aligned)
-            argv = ["fly", "--autopilot", "px4", "--vehicle", px4.offboard_url, "--video", cam.url,
-                    "--config", "configs/scenarios/flat.toml", "--plan", "auto", "--no-web",
-                    "--duration", "110", "--report", str(report), "--log-dir", str(tmp_path)]
-            for o in FLY:
-                argv += ["--set", o]
-            t0 = time.monotonic()
-            code = cli_main(argv)
-            elapsed = time.monotonic() - t0
-            heights = [-float(p.p_ned[2]) for p in [obs.pose()] if p is not None]
-        finally:
-            if cam is not None:
-                cam.stop()
-            obs.stop()
+    with Px4Sitl(Px4SitlOptions(Path(BUILD))) as px4, \
+            camera_process(px4.gcs_url, "flat", FLY, log_dir=tmp_path) as cam:
+        argv = ["fly", "--autopilot", "px4", "--vehicle", px4.offboard_url,
+                "--video", cam.ready["mjpeg_url"], "--config", "configs/scenarios/flat.toml",
+                "--plan", "auto", "--no-web", "--duration", "100", "--report", str(report),
+                "--log-dir", str(tmp_path)]
+        for o in FLY:
+            argv += ["--set", o]
+        code = cli_main(argv)
     rep = json.loads(report.read_text())
-    assert code in (0, 1), code  # 1: the plan ended on a failsafe (follow on flat ground)
-    assert rep["exit_reason"] in ("completed", "failsafe", "not_ready"), rep
-    assert elapsed < 120
-    states = [s for s in rep.get("states", [])] if isinstance(rep.get("states"), list) else []
-    assert heights and heights[0] < 0.3  # landed
-    runs = sorted(tmp_path.glob("flight*/flight.tlog")) or sorted(tmp_path.glob("**/flight.tlog"))
-    assert runs and runs[0].stat().st_size > 10000, states
+    states = [tr["to"] for tr in rep["transitions"]]
+    assert code in (0, 1), (code, rep["exit_reason"])  # 1: a failsafe ended the follow
+    for want in ("READY", "ARMED", "TAKEOFF", "HOVER", "LANDING", "DISARMED"):
+        assert want in states, (want, rep["transitions"])
+    assert "ABORTED" not in states, rep["transitions"]  # no pilot take-over, no refused mode
+    assert states.index("HOVER") < states.index("LANDING") < states.index("DISARMED")
+    assert not [f for f in rep["failsafes"] if "pilot" in str(f)], rep["failsafes"]
+    tlogs = sorted(tmp_path.glob("*-flight/flight.tlog"))
+    assert tlogs and tlogs[0].stat().st_size > 100_000  # PX4's side of the offboard link
