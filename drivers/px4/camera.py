@@ -52,7 +52,10 @@ class Px4Camera:
     """See the module docstring."""
 
     def __init__(self, cfg: Config, observer: Px4Observer, host: str = "127.0.0.1",
-                 port: int = 0):
+                 port: int = 0, truth: bool = False):
+        """``truth``: draw from SIH's true state (``observer`` on ``Px4Sitl.sih_url``), else from
+        PX4's estimate (``observer`` on the GCS link)."""
+        self._pose = observer.truth_pose if truth else observer.pose
         world = World(cfg)  # the scenario's terrain, texture and true camera, at rest at the origin
         self._renderer = world.renderer
         self._p_rest_ned = np.array(world.truth.p_ned, dtype=float)
@@ -78,7 +81,7 @@ class Px4Camera:
         period = 1.0 / self._rate_hz
         nxt = time.monotonic()
         while not self._stop.is_set():
-            pose = self._observer.pose()
+            pose = self._pose()
             if pose is None:
                 self.skipped += 1
             else:
@@ -105,10 +108,11 @@ class Px4Camera:
         self.stop()
 
 
-def camera_process(gcs_url: str, scenario: str, overrides: Sequence[str] = (),
-                   log_dir: Path | None = None) -> ChildProcess:
-    """The camera in its own process (not started: use it as a context manager)."""
-    args = ["--gcs-url", gcs_url, "--scenario", scenario]
+def camera_process(url: str, scenario: str, overrides: Sequence[str] = (),
+                   log_dir: Path | None = None, truth: bool = False) -> ChildProcess:
+    """The camera in its own process (not started: use it as a context manager); ``url``: the
+    GCS link, or with ``truth`` SIH's display link."""
+    args = ["--sih-url" if truth else "--gcs-url", url, "--scenario", scenario]
     for o in overrides:
         args += ["--set", o]
     return ChildProcess("drivers.px4.camera", args, name="px4-camera", log_dir=log_dir,
@@ -120,7 +124,9 @@ def main(argv: list[str] | None = None) -> int:
 
     p = argparse.ArgumentParser(prog="python -m drivers.px4.camera", description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--gcs-url", required=True, help="PX4's GCS link, e.g. udpout:127.0.0.1:18570")
+    p.add_argument("--gcs-url", help="PX4's GCS link (its estimate), e.g. udpout:127.0.0.1:18570")
+    p.add_argument("--sih-url", help="SIH's display link (the true state), e.g. "
+                                      "udpout:127.0.0.1:19450")
     p.add_argument("--scenario", required=True, help="terrain, texture and camera of this scenario")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
     p.add_argument("--port", type=int, default=0, help="MJPEG port (0: a free one)")
@@ -132,8 +138,12 @@ def main(argv: list[str] | None = None) -> int:
     signal.signal(signal.SIGTERM, lambda *_: stop.set())
     signal.signal(signal.SIGINT, lambda *_: stop.set())
     stop_on_stdin_eof(stop)
-    observer = Px4Observer(args.gcs_url, MonotonicClock(), system_id=253).start()
-    cam = Px4Camera(cfg, observer, port=args.port).start()
+    if bool(args.gcs_url) == bool(args.sih_url):
+        p.error("give one of --gcs-url, --sih-url")
+    observer = Px4Observer(args.sih_url or args.gcs_url, MonotonicClock(), system_id=253).start()
+    if args.sih_url:  # 25 Hz by default there; a fresher pose at each 25 Hz capture
+        observer.request_interval(115, 100.0)  # HIL_STATE_QUATERNION
+    cam = Px4Camera(cfg, observer, port=args.port, truth=bool(args.sih_url)).start()
     try:
         out.send("READY", {"mjpeg_url": cam.url, "pid": os.getpid()})
         while not stop.wait(1.0):

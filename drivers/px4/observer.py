@@ -79,6 +79,7 @@ class Px4Observer:
         self.texts: list[str] = []
         self.received = 0
         self.target_system: int | None = None
+        self._truth_origin: tuple[float, float, float] | None = None
 
     def start(self) -> Px4Observer:
         from pymavlink import mavutil
@@ -158,6 +159,35 @@ class Px4Observer:
         return Px4Pose(max(lp[0], aq[0]), np.array([p.x, p.y, p.z], dtype=float),
                        np.array([p.vx, p.vy, p.vz], dtype=float), quat / n,
                        landed in (None, MAV_LANDED_STATE_ON_GROUND))
+
+    def truth_pose(self) -> Px4Pose | None:
+        """SIH's true state (HIL_STATE_QUATERNION, sent on the SIH display link, UDP 19450 + N:
+        ``Px4Sitl.sih_url``), in NED metres from the first one received (the vehicle at rest)."""
+        st = self.last("HIL_STATE_QUATERNION")
+        if st is None:
+            return None
+        t, m = st
+        lat, lon, alt = m.lat * 1e-7, m.lon * 1e-7, m.alt * 1e-3
+        with self._lock:
+            if self._truth_origin is None:
+                self._truth_origin = (lat, lon, alt)
+            lat0, lon0, alt0 = self._truth_origin
+        r_m = 6378137.0
+        p = np.array([math.radians(lat - lat0) * r_m,
+                      math.radians(lon - lon0) * r_m * math.cos(math.radians(lat0)),
+                      -(alt - alt0)])
+        q = np.array(m.attitude_quaternion, dtype=float)
+        n = float(np.linalg.norm(q))
+        if not math.isfinite(n) or n < 0.5:
+            return None
+        v = np.array([m.vx, m.vy, m.vz], dtype=float) * 0.01
+        return Px4Pose(t, p, v, q / n, bool(abs(p[2]) < 0.02 and float(np.linalg.norm(v)) < 0.05))
+
+    def request_interval(self, msg_id: int, rate_hz: float) -> None:
+        """MAV_CMD_SET_MESSAGE_INTERVAL on this link (three times: UDP)."""
+        for _ in range(3):
+            self._conn.mav.command_long_send(self.target_system or 1, 1, 511, 0, float(msg_id),
+                                             1e6 / rate_hz, 0, 0, 0, 0, 0)
 
     def armable(self) -> bool:
         """SYS_STATUS reports the pre-arm checks passing (what MAVSDK's ``health.is_armable``

@@ -169,6 +169,11 @@ class Px4Sitl:
         return f"udpout:127.0.0.1:{GCS_LOCAL_PORT + self._n()}"
 
     @property
+    def sih_url(self) -> str:
+        """SIH's display link (HIL_STATE_QUATERNION: SIH's true state), to be spoken to first"""
+        return f"udpout:127.0.0.1:{OTHER_LOCAL_PORTS[2] + self._n()}"
+
+    @property
     def running(self) -> bool:
         return self.proc is not None and self.proc.poll() is None
 

@@ -3,8 +3,9 @@ tests/sitl/test_real_px4.py`` (how to build: README, "Real PX4 SITL"). Skipped w
 when the variable is unset. Each test starts its own PX4 on a free instance and always stops it.
 The contract suite runs against real PX4 too: tests/links/test_contract.py, rig ``px4-sitl``.
 
-SIH has no camera: the built-in camera renders the view from PX4's own pose on its GCS link
-(drivers/px4/camera.py), so the ground station's pre-flight sees 25 fps video and the flow.
+SIH has no camera: the built-in camera (drivers/px4/camera.py, its own process) renders the view
+from SIH's true state (HIL_STATE_QUATERNION on SIH's display link), as the ArduPilot bridge renders
+its physics' truth, so the ground station sees 25 fps video and the flow.
 """
 
 from __future__ import annotations
@@ -44,13 +45,13 @@ def test_px4_sitl_starts_and_stops_on_a_free_instance(tmp_path):
 
 def test_fly_plan_auto_takes_off_hovers_and_lands_on_real_px4(tmp_path):
     """``groundstation fly --autopilot px4 --plan auto`` as a user runs it, with the built-in
-    camera in its own process fed by PX4's pose (PX4's GCS link): the pre-flight passes (attitude
-    rate, clock sync, video), PX4 arms, takes off (its Takeoff, then Hold), hovers, lands and
-    disarms; the flight log has its tlog. The follow part on flat ground may end in a flow
-    failsafe (then LAND): the test asserts the take-off, hover and landing."""
+    camera fed by SIH's true state: the pre-flight passes (attitude rate, clock sync, video), PX4
+    arms, takes off (its Takeoff, then Hold), hovers, lands and disarms; the flight log has its
+    tlog. The follow on flat ground may end in a flow failsafe (then LAND; README "Real PX4
+    SITL"): the test asserts the take-off, hover and landing."""
     report = tmp_path / "report.json"
     with Px4Sitl(Px4SitlOptions(Path(BUILD))) as px4, \
-            camera_process(px4.gcs_url, "flat", FLY, log_dir=tmp_path) as cam:
+            camera_process(px4.sih_url, "flat", FLY, log_dir=tmp_path, truth=True) as cam:
         argv = ["fly", "--autopilot", "px4", "--vehicle", px4.offboard_url,
                 "--video", cam.ready["mjpeg_url"], "--config", "configs/scenarios/flat.toml",
                 "--plan", "auto", "--no-web", "--duration", "100", "--report", str(report),
