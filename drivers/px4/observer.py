@@ -197,9 +197,25 @@ class Px4Observer:
                                        & MAV_SYS_STATUS_PREARM_CHECK)
 
     def clock_offset_s(self) -> float | None:
-        """ground - vehicle time (module docstring), None before any stamped message."""
+        """ground - vehicle time now (module docstring), None before any stamped message: the
+        lower envelope (the lowest of each 0.2 s, at its own time) over the window, a line through
+        it evaluated at the newest message, so that a vehicle clock that drifts (SIH's ran 1.2 %
+        slow here) is followed, not trailed by the window."""
         with self._lock:
-            return min(o for _, o in self._offsets) if self._offsets else None
+            pts = list(self._offsets)
+        if not pts:
+            return None
+        t_end = pts[-1][0]
+        bins: dict[int, tuple[float, float]] = {}  # bin -> (offset, when) of its lowest
+        for t, o in pts:
+            k = int((t_end - t) / 0.2)
+            if k not in bins or o < bins[k][0]:
+                bins[k] = (o, t)
+        if len(bins) < 3:
+            return min(o for o, _ in bins.values())
+        lows = np.array(list(bins.values()))
+        _slope, icpt = np.polyfit(lows[:, 1] - t_end, lows[:, 0], 1)
+        return float(icpt)
 
     def custom_mode(self) -> int | None:
         hb = self.last("HEARTBEAT")
