@@ -29,17 +29,24 @@ FLY = ["flight.excite_before_engage=false", "flight.follow_time_s=3", "flight.se
 
 
 def test_px4_sitl_starts_and_stops_on_a_free_instance(tmp_path):
-    with Px4Sitl(Px4SitlOptions(Path(BUILD), log_dir=tmp_path)) as px4:
-        obs = Px4Observer(px4.gcs_url, MonotonicClock()).start()
-        try:
-            assert obs.wait(lambda o: o.target_system is not None
-                            and o.last("LOCAL_POSITION_NED") is not None, 20.0), px4.output()[-500:]
-            assert obs.target_system == px4.system_id
-            assert obs.clock_offset_s() is not None
-        finally:
-            obs.stop()
-        assert px4.running
-    assert not px4.running and px4.returncode is not None
+    """Two at once: the second takes the next instance (its own ports, MAV_SYS_ID 2)."""
+    b = Path(BUILD)
+    with Px4Sitl(Px4SitlOptions(b, log_dir=tmp_path)) as px4, Px4Sitl(Px4SitlOptions(b)) as other:
+        assert other.instance == px4.instance + 1 and other.system_id == px4.system_id + 1
+        assert other.offboard_port == px4.offboard_port + 1
+        for p in (px4, other):
+            obs = Px4Observer(p.gcs_url, MonotonicClock()).start()
+            try:
+                assert obs.wait(lambda o: o.target_system is not None
+                                and o.last("LOCAL_POSITION_NED") is not None, 20.0), \
+                    p.output()[-500:]
+                assert obs.target_system == p.system_id
+                assert obs.clock_offset_s() is not None
+            finally:
+                obs.stop()
+        assert px4.running and other.running
+    assert not px4.running and not other.running
+    assert px4.returncode is not None and other.returncode is not None
     assert "Startup script returned successfully" in (tmp_path / "px4.log").read_text()
 
 
