@@ -22,7 +22,9 @@ for it while PX4 runs (two test runs on one machine never share an instance).
 Lockstep: PX4's SIH lockstep (``ENABLE_LOCKSTEP_SCHEDULER``, on in ``px4_sitl_default``) is internal:
 SIH sets PX4's clock itself (``sih.cpp`` ``lockstep_loop``: ``px4_clock_settime`` every 4 ms of
 simulated time) and sleeps the wall-clock rest of the step (``PX4_SIM_SPEED_FACTOR``). Nothing
-outside PX4 can hold its clock: a ground station can only run beside it in real time.
+outside PX4 can hold its clock: a ground station can only run beside it in real time. Starved of
+CPU, that clock slows down (1-29 % measured here: benchmarks/bench_px4_clock.py); a
+``px4_sitl_nolockstep`` build (SIH on the wall clock) has no drift. Either build directory works.
 """
 
 from __future__ import annotations
