@@ -58,6 +58,14 @@ from groundstation.flight.types import (
 TAKEOFF_REACHED = 0.95
 """the take-off is done at this fraction of its target height"""
 
+PX4_MODE_ALIASES: dict[FlightMode, frozenset[FlightMode]] = {
+    FlightMode.GUIDED: frozenset({FlightMode.HOLD, FlightMode.TAKEOFF}),
+    FlightMode.GUIDED_NOGPS: frozenset({FlightMode.OFFBOARD}),
+}
+"""PX4's modes for the roles the supervisor names ArduPilot's way: the vehicle's own guidance
+(GUIDED: PX4's Takeoff, then Hold) and ours (GUIDED_NOGPS: Offboard attitude). The PX4 driver
+switches to these for the role (drivers/px4/commands.py); they are not the pilot's."""
+
 
 @dataclass
 class Supervisor:
@@ -85,6 +93,9 @@ class Supervisor:
     """when following went on on flow alone after a velocity loss (None: on the velocity)"""
     excitation: Excitation = field(init=False)
     """the latency excitation in HOVER (RequestKind.EXCITE)"""
+
+    mode_aliases: dict[FlightMode, frozenset[FlightMode]] = field(default_factory=dict)
+    """modes that show an expected mode's role (PX4_MODE_ALIASES with PX4; none with ArduPilot)"""
 
     _outbox: list[Action] = field(default_factory=list)
 
@@ -166,8 +177,9 @@ class Supervisor:
             self._fallback(t, FallbackMode.LAND, "link back after a loss", FlightState.LANDING)
             return CommandMode.NONE
 
-        # the pilot's switch always wins
-        if self._pilot_override(st, t) and s in AIRBORNE | {FlightState.ARMED}:
+        # the pilot's switch always wins; a mode change that comes with the disarm is the landing's
+        # end (PX4 goes from Land to Hold as it disarms), handled below
+        if st.armed and self._pilot_override(st, t) and s in AIRBORNE | {FlightState.ARMED}:
             self._pilot = True
             self._failsafe(t, FailsafeKind.PILOT_OVERRIDE, "stop commanding",
                            f"vehicle switched to {st.mode.value}, expected "
@@ -411,7 +423,8 @@ class Supervisor:
         """A mode we did not ask for, once our own last mode change has shown in the heartbeat."""
         if self.expected_mode is None:
             return False
-        if st.mode is self.expected_mode:
+        if st.mode is self.expected_mode or st.mode in self.mode_aliases.get(self.expected_mode,
+                                                                              frozenset()):
             self._mode_confirmed = True
             return False
         if not self._mode_confirmed:
