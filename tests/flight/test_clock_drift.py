@@ -14,7 +14,7 @@ from groundstation.flight.types import ExitReason
 pytestmark = pytest.mark.slow
 
 
-@pytest.mark.parametrize("rate", [0.5, 1.6])
+@pytest.mark.parametrize("rate", [0.5])  # a fast clock: tests/links/test_clocksync.py
 def test_a_vehicle_clock_at_another_rate_flies_without_a_flow_failsafe(rate):
     cfg = load_scenario("flat", [f"sim.autopilot.clock_rate={rate}", "flight.follow_time_s=6",
                                  "flight.settle_s=1", "flight.excite_before_engage=false"])
